@@ -1,0 +1,231 @@
+"""GDXray series folders: images, hyperbolic calibration, manipulator poses, ground truth.
+
+GDXray stores 1-based MATLAB (row, column) calibration values and ``frame x1 x2 y1 y2`` boxes
+(x = column); this module converts them once, so everything past it is in epiray's 0-based
+``(x, y) = (column, row)`` convention.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from ..geometry import HyperbolicModel, Pose
+from .images import read_image
+
+MODEL_FILE = "HyperbolicModel.txt"
+POSES_FILE = "ManipulatorPosition.txt"
+TRUTH_FILE = "ground_truth.txt"
+FRAME_PATTERN = re.compile(r"^(?P<name>.+)_(?P<frame>\d{4})\.(png|tif|tiff|bmp|jpg)$", re.I)
+
+
+class SeriesFormatError(ValueError):
+    """A file of a series is missing or malformed; the message names the file and line."""
+
+
+def _read_table(path: Path, columns: int | None) -> np.ndarray:
+    """Numeric rows of a whitespace-separated text file, checking each line."""
+    if not path.is_file():
+        raise SeriesFormatError(f"{path}: file not found")
+    rows = []
+    for number, line in enumerate(path.read_text(errors="replace").splitlines(), start=1):
+        text = line.strip()
+        if not text or text.startswith(("#", "%")):
+            continue
+        try:
+            values = [float(v) for v in text.replace(",", " ").split()]
+        except ValueError:
+            raise SeriesFormatError(f"{path}, line {number}: not a number in {text!r}") from None
+        if columns is not None and len(values) != columns:
+            raise SeriesFormatError(f"{path}, line {number}: expected {columns} values, "
+                                    f"found {len(values)}")
+        if not np.isfinite(values).all():
+            raise SeriesFormatError(f"{path}, line {number}: NaN or infinite value")
+        rows.append(values)
+    return np.array(rows, dtype=np.float64).reshape(len(rows), -1)
+
+
+def read_hyperbolic_model(path) -> HyperbolicModel:
+    """Read GDXray's HyperbolicModel.txt (8 values: alpha u0 v0 f a b kx ky)."""
+    path = Path(path)
+    values = _read_table(path, None).ravel()
+    if values.size != 8:
+        raise SeriesFormatError(f"{path}: expected 8 parameters (alpha u0 v0 f a b kx ky), "
+                                f"found {values.size}")
+    try:
+        return HyperbolicModel.from_parameters(values)
+    except ValueError as error:
+        raise SeriesFormatError(f"{path}: {error}") from None
+
+
+def read_manipulator_positions(path) -> np.ndarray:
+    """Read ManipulatorPosition.txt: row p = tx ty tz wx wy wz (mm, rad), shape (P, 6)."""
+    return _read_table(Path(path), 6)
+
+
+def read_ground_truth(path) -> dict[int, np.ndarray]:
+    """Read ground_truth.txt (``frame x1 x2 y1 y2``, 1-based) as epiray boxes per frame.
+
+    Returns
+    -------
+    dict
+        frame -> ndarray (K, 4) of ``[x1, y1, x2, y2]``, 0-based pixels.
+    """
+    path = Path(path)
+    table = _read_table(path, 5)
+    boxes: dict[int, list] = {}
+    for number, (frame, x1, x2, y1, y2) in enumerate(table, start=1):
+        if frame != int(frame) or frame < 1 or x2 < x1 or y2 < y1:
+            raise SeriesFormatError(f"{path}, row {number}: bad box "
+                                    f"(frame {frame}, x {x1}..{x2}, y {y1}..{y2})")
+        boxes.setdefault(int(frame), []).append([x1 - 1, y1 - 1, x2 - 1, y2 - 1])
+    return {k: np.array(v) for k, v in boxes.items()}
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as handle:
+        handle.write(text)
+    os.replace(tmp, path)
+
+
+def write_hyperbolic_model(path, model: HyperbolicModel) -> None:
+    """Write a model as GDXray's HyperbolicModel.txt."""
+    _atomic_write_text(Path(path), "".join(f"{v:16.7e}\n" for v in model.parameters))
+
+
+def write_manipulator_positions(path, poses: Sequence[Pose]) -> None:
+    """Write poses as ManipulatorPosition.txt rows ``tx ty tz wx wy wz``."""
+    rows = [" ".join(f"{v:16.7e}" for v in pose.to_manipulator()) for pose in poses]
+    _atomic_write_text(Path(path), "\n".join(rows) + "\n")
+
+
+def write_ground_truth(path, boxes: dict[int, np.ndarray]) -> None:
+    """Write epiray boxes ``{frame: (K, 4) [x1, y1, x2, y2]}`` as GDXray ground_truth.txt."""
+    lines = []
+    for frame in sorted(boxes):
+        for x1, y1, x2, y2 in np.asarray(boxes[frame]).reshape(-1, 4):
+            values = (frame, x1 + 1, x2 + 1, y1 + 1, y2 + 1)
+            lines.append(" ".join(f"{v:16.7e}" for v in values))
+    _atomic_write_text(Path(path), "\n".join(lines) + ("\n" if lines else ""))
+
+
+@dataclass
+class GDXraySeries:
+    """A GDXray series folder (see :func:`load_gdxray`).
+
+    Attributes
+    ----------
+    path : Path
+        The folder.
+    name : str
+        The series name, e.g. ``"C0001"``.
+    files : dict
+        frame number -> image path.
+    model : HyperbolicModel
+        The calibration from HyperbolicModel.txt.
+    """
+
+    path: Path
+    name: str
+    files: dict[int, Path]
+    model: HyperbolicModel
+    positions: np.ndarray = field(repr=False)
+    truth: dict[int, np.ndarray] | None = field(default=None, repr=False)
+
+    @property
+    def frames(self) -> list[int]:
+        """The sorted frame numbers found in the folder."""
+        return sorted(self.files)
+
+    @property
+    def has_ground_truth(self) -> bool:
+        """Whether the folder has a ground_truth.txt."""
+        return self.truth is not None
+
+    def pose(self, frame: int) -> Pose:
+        """The manipulator pose of a frame: row ``frame`` of ManipulatorPosition.txt."""
+        if not 1 <= frame <= len(self.positions):
+            raise SeriesFormatError(
+                f"{self.path / POSES_FILE}: no row {frame} for frame {frame} "
+                f"(the file has {len(self.positions)} rows)")
+        return Pose.from_manipulator(*self.positions[frame - 1])
+
+    def poses(self, frames: Sequence[int] | None = None) -> list[Pose]:
+        """Poses of several frames (all frames by default)."""
+        return [self.pose(f) for f in (self.frames if frames is None else frames)]
+
+    def ground_truth(self, frame: int) -> np.ndarray:
+        """Ground-truth boxes of a frame, ``(K, 4)`` ``[x1, y1, x2, y2]``, 0-based pixels."""
+        if self.truth is None:
+            raise SeriesFormatError(f"{self.path / TRUTH_FILE}: the series has no ground truth")
+        return self.truth.get(frame, np.zeros((0, 4)))
+
+    def image(self, frame: int) -> np.ndarray:
+        """The image of a frame, read from disk on each call (uint8 or uint16)."""
+        if frame not in self.files:
+            raise KeyError(f"{self.path}: no image for frame {frame}")
+        return read_image(self.files[frame])
+
+    @cached_property
+    def image_size(self) -> tuple[int, int]:
+        """``(width, height)`` of the first frame, pixels."""
+        rows, cols = self.image(self.frames[0]).shape
+        return cols, rows
+
+
+def load_gdxray(path) -> GDXraySeries:
+    """Read a GDXray series folder.
+
+    The folder holds ``NAME_0001.png ...``, ``HyperbolicModel.txt``,
+    ``ManipulatorPosition.txt`` and optionally ``ground_truth.txt``. Frame numbers come from the
+    file names; images are read lazily by :meth:`GDXraySeries.image`.
+
+    Raises
+    ------
+    SeriesFormatError
+        When the folder, a frame's pose or a calibration file is missing or malformed; the
+        message names the file and line.
+
+    Examples
+    --------
+    >>> import os
+    >>> root = os.environ.get("EPIRAY_GDXRAY")
+    >>> if root:  # doctest: +SKIP
+    ...     series = load_gdxray(f"{root}/C0001")
+    ...     series.frames[:3], series.ground_truth(7).shape
+    """
+    path = Path(path)
+    if not path.is_dir():
+        raise SeriesFormatError(f"{path}: not a folder")
+    files: dict[int, Path] = {}
+    names = set()
+    for entry in sorted(path.iterdir()):
+        match = FRAME_PATTERN.match(entry.name)
+        if match and entry.is_file():
+            frame = int(match["frame"])
+            if frame in files:
+                raise SeriesFormatError(f"{entry}: a second image for frame {frame}")
+            files[frame] = entry
+            names.add(match["name"])
+    if not files:
+        raise SeriesFormatError(f"{path}: no images named NAME_0001.png etc.")
+    if len(names) > 1:
+        raise SeriesFormatError(f"{path}: images of several series: {sorted(names)}")
+    model = read_hyperbolic_model(path / MODEL_FILE)
+    positions = read_manipulator_positions(path / POSES_FILE)
+    missing = [f for f in files if f > len(positions)]
+    if missing:
+        raise SeriesFormatError(
+            f"{path / POSES_FILE}: {len(positions)} rows, but frames up to {max(missing)} "
+            f"need a pose (missing for frames {missing[:5]}{'...' if len(missing) > 5 else ''})")
+    truth_path = path / TRUTH_FILE
+    truth = read_ground_truth(truth_path) if truth_path.exists() else None
+    return GDXraySeries(path, names.pop(), files, model, positions, truth)

@@ -14,7 +14,7 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-console = Console(stderr=True)
+console = Console(stderr=True, soft_wrap=True)
 
 # Errors that describe bad input: printed as one clear line, never as a traceback.
 USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, KeyError)
@@ -34,10 +34,10 @@ def main() -> None:
     except USER_ERRORS as error:
         console.print(f"[red]error:[/red] {error}", highlight=False)
         sys.exit(2)
-    except Exception as error:  # click usage errors carry their own exit code
-        import click
-
-        if isinstance(error, click.ClickException):
-            error.show()
+    except Exception as error:
+        # Usage errors (bad option values) know how to show themselves and their exit code.
+        show = getattr(error, "show", None)
+        if callable(show) and isinstance(getattr(error, "exit_code", None), int):
+            show()
             sys.exit(error.exit_code)
         raise

@@ -78,6 +78,9 @@ def ideal_epipolar_lines(model: ProjectionModel, pose_a: Pose, pose_b: Pose, poi
     origin, directions = model.backproject(points_a, pose_a)
     view_b = model.view_pose(pose_b)
     x0 = view_b.apply(origin)[0]  # source of view a in view b's X-ray coordinates
+    if np.linalg.norm(x0) < 1e-9 * (1.0 + np.linalg.norm(view_b.translation)):
+        raise ValueError("the two views share the source position (zero baseline): "
+                         "they have no epipolar geometry")
     d = directions @ view_b.rotation.T
     f = model.f
     # Ideal point at depth s: f (x0_xy + s d_xy) / (x0_z + s d_z); its direction of motion

@@ -47,7 +47,7 @@ def fit_homography(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     rows[0::2, 6:9] = -t[:, :1] * sh
     rows[1::2, 3:6] = sh
     rows[1::2, 6:9] = -t[:, 1:] * sh
-    h_norm = np.linalg.svd(rows)[2][-1].reshape(3, 3)
+    h_norm = np.linalg.svd(rows, full_matrices=False)[2][-1].reshape(3, 3)
     h = np.linalg.inv(tt) @ h_norm @ ts
     h /= h[2, 2]
 

@@ -47,7 +47,7 @@ def triangulate_linear(projections, points) -> np.ndarray:
     # rows (N, K, 2, 4): x p3 - p1 and y p3 - p2, zeroed where a view does not see the point
     rows = xs[..., None] * p[:, None, 2:3, :] - p[:, None, :2, :]
     rows = (rows * seen[..., None, None]).transpose(1, 0, 2, 3).reshape(x.shape[1], -1, 4)
-    vector = np.linalg.svd(rows)[2][:, -1, :]
+    vector = np.linalg.svd(rows, full_matrices=False)[2][:, -1, :]
     with np.errstate(divide="ignore", invalid="ignore"):
         out = vector[:, :3] / vector[:, 3:]
     out[seen.sum(axis=0) < 2] = np.nan

@@ -1,0 +1,131 @@
+"""GDXray series: loading the real C0001 folder, and clear errors for broken folders."""
+
+import shutil
+
+import numpy as np
+import pytest
+
+from epiray import load_gdxray
+from epiray.geometry.example_system import example_model, example_pose
+from epiray.io import (
+    SeriesFormatError,
+    read_ground_truth,
+    write_ground_truth,
+    write_hyperbolic_model,
+    write_manipulator_positions,
+)
+from epiray.io.images import ImageReadError, read_image, write_image
+
+
+def make_series(folder, frames=(1, 2, 3), rows=5, truth=True):
+    folder.mkdir(parents=True, exist_ok=True)
+    for f in frames:
+        write_image(folder / f"S0001_{f:04d}.png", np.full((20, 30), 100 + f, np.uint8))
+    write_hyperbolic_model(folder / "HyperbolicModel.txt", example_model())
+    write_manipulator_positions(folder / "ManipulatorPosition.txt",
+                                [example_pose(k) for k in range(1, rows + 1)])
+    if truth:
+        write_ground_truth(folder / "ground_truth.txt",
+                           {2: np.array([[3.0, 4.0, 10.0, 12.0]])})
+    return folder
+
+
+def test_real_c0001_series(c0001):
+    assert c0001.frames == list(range(1, 37))
+    assert c0001.name == "C0001"
+    assert c0001.image_size == (768, 572)
+    assert c0001.image(1).shape == (572, 768) and c0001.image(1).dtype == np.uint8
+    assert sum(len(c0001.ground_truth(f)) for f in c0001.frames) == 99
+    # first row of ground_truth.txt: frame 1, x 171..198, y 471..493 (1-based)
+    np.testing.assert_allclose(c0001.ground_truth(1), [[170, 470, 197, 492]])
+    np.testing.assert_allclose(c0001.pose(7).to_manipulator()[5], 0.52656584)
+    assert c0001.pose(72)  # the file has all 72 rows
+
+
+def test_round_trip_of_a_written_series(tmp_path):
+    series = load_gdxray(make_series(tmp_path / "S0001"))
+    assert series.frames == [1, 2, 3]
+    np.testing.assert_allclose(series.model.parameters, example_model().parameters, rtol=1e-7)
+    np.testing.assert_allclose(series.pose(3).rotation, example_pose(3).rotation, atol=1e-7)
+    np.testing.assert_allclose(series.ground_truth(2), [[3, 4, 10, 12]])
+    assert series.ground_truth(1).shape == (0, 4)
+    assert series.image(2)[0, 0] == 102
+
+
+def test_short_manipulator_file_names_file_and_frames(tmp_path):
+    folder = make_series(tmp_path / "S0001", frames=(1, 2, 7), rows=5)
+    with pytest.raises(SeriesFormatError, match=r"ManipulatorPosition.txt: 5 rows.*frames up to 7"):
+        load_gdxray(folder)
+
+
+def test_malformed_hyperbolic_model(tmp_path):
+    folder = make_series(tmp_path / "S0001")
+    (folder / "HyperbolicModel.txt").write_text("4.7\n279.8\nabc\n")
+    with pytest.raises(SeriesFormatError, match=r"HyperbolicModel.txt, line 3: not a number"):
+        load_gdxray(folder)
+    (folder / "HyperbolicModel.txt").write_text("4.7\n279.8\n379\n")
+    with pytest.raises(SeriesFormatError, match=r"HyperbolicModel.txt: expected 8 parameters"):
+        load_gdxray(folder)
+    (folder / "HyperbolicModel.txt").write_text("4.7 279 379 -884 332 363 2 2\n")
+    with pytest.raises(SeriesFormatError, match=r"HyperbolicModel.txt: .*f must be > 0"):
+        load_gdxray(folder)
+
+
+def test_malformed_manipulator_row_and_truth(tmp_path):
+    folder = make_series(tmp_path / "S0001")
+    text = (folder / "ManipulatorPosition.txt").read_text().splitlines()
+    text[2] = "1 2 3"
+    (folder / "ManipulatorPosition.txt").write_text("\n".join(text))
+    with pytest.raises(SeriesFormatError, match=r"line 3: expected 6 values, found 3"):
+        load_gdxray(folder)
+    (tmp_path / "gt.txt").write_text("1 10 5 3 4\n")
+    with pytest.raises(SeriesFormatError, match=r"gt.txt, row 1: bad box"):
+        read_ground_truth(tmp_path / "gt.txt")
+
+
+def test_missing_pieces(tmp_path):
+    with pytest.raises(SeriesFormatError, match="not a folder"):
+        load_gdxray(tmp_path / "nothing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SeriesFormatError, match="no images"):
+        load_gdxray(tmp_path / "empty")
+    folder = make_series(tmp_path / "S0001")
+    (folder / "HyperbolicModel.txt").unlink()
+    with pytest.raises(SeriesFormatError, match="HyperbolicModel.txt: file not found"):
+        load_gdxray(folder)
+    folder = make_series(tmp_path / "S0002", truth=False)
+    series = load_gdxray(folder)
+    assert not series.has_ground_truth
+    with pytest.raises(SeriesFormatError, match="no ground truth"):
+        series.ground_truth(1)
+    with pytest.raises(SeriesFormatError, match="no row 9"):
+        series.pose(9)
+
+
+def test_unreadable_image_names_the_file(tmp_path):
+    folder = make_series(tmp_path / "S0001")
+    (folder / "S0001_0002.png").write_bytes(b"not a png")
+    series = load_gdxray(folder)
+    with pytest.raises(ImageReadError, match="S0001_0002.png: cannot decode"):
+        series.image(2)
+
+
+def test_16_bit_png_and_tiff_round_trip(tmp_path):
+    image = (np.arange(600, dtype=np.uint16).reshape(20, 30) * 100)
+    for name in ("a.png", "a.tif"):
+        write_image(tmp_path / name, image)
+        np.testing.assert_array_equal(read_image(tmp_path / name), image)
+    with pytest.raises(ValueError, match="uint8/uint16"):
+        write_image(tmp_path / "b.png", image.astype(np.float32))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "a.tif"]
+
+
+def test_a_copy_of_c0001_without_truth_still_loads(c0001_path, tmp_path):
+    # Only text files are copied, into a temporary folder: never the images.
+    folder = tmp_path / "C0001"
+    folder.mkdir()
+    for name in ("HyperbolicModel.txt", "ManipulatorPosition.txt"):
+        shutil.copy(c0001_path / name, folder / name)
+    write_image(folder / "C0001_0005.png", np.zeros((572, 768), np.uint8))
+    series = load_gdxray(folder)
+    assert series.frames == [5] and not series.has_ground_truth

@@ -167,36 +167,52 @@ class ProjectionModel(ABC):
         view = self.view_pose(pose)
         return view.source_in_casting, rays @ view.rotation
 
-    def linearized(self, *, image_size=None, pixels=None, step: float = 8.0):
-        """The best linear (pinhole) model of this system over an image region.
+    def linearized(self, *, image_size=None, pixels=None, points=None, poses=None,
+                   step: float = 8.0):
+        """The best linear (pinhole) model of this system over an image region or a volume.
 
         The linear model shares ``f`` and ``mount``; its 3x3 homography from the ideal plane
         to pixels minimises the pixel error (least squares, Levenberg-Marquardt) over the
-        region. Every 3-D volume seen by the system maps to a region of the ideal plane, so a
-        pixel region is the general case.
+        region. A 3-D volume seen in some views maps to a region of the ideal plane, so a
+        volume is given as sample points and the views' poses.
 
         Parameters
         ----------
         image_size : tuple of int, optional
-            ``(width, height)``: fit over a grid with spacing ``step`` px covering the image
-            (restricted to pixels that have a beam).
+            ``(width, height)``: fit over a grid with spacing ``step`` px covering the image.
         pixels : array_like, shape (N, 2), optional
-            Fit over these pixels instead (for instance the projection of a casting volume).
+            Fit over these pixels.
+        points : array_like, shape (N, 3), optional
+            Fit over the projections of these casting points (mm) into the views ``poses``.
+        poses : sequence of Pose, optional
+            The views, with ``points``.
         step : float
             Grid spacing in pixels with ``image_size``.
 
         Returns
         -------
         LinearModel
+
+        Examples
+        --------
+        >>> from epiray import HyperbolicModel
+        >>> linear = HyperbolicModel.c0001().linearized(image_size=(768, 572))
+        >>> linear.homography.shape
+        (3, 3)
         """
         from .linear import LinearModel, fit_homography
 
-        if (image_size is None) == (pixels is None):
-            raise ValueError("give exactly one of image_size or pixels")
+        given = [image_size is not None, pixels is not None, points is not None]
+        if sum(given) != 1 or (points is not None) != (poses is not None):
+            raise ValueError("give exactly one of image_size, pixels, or points with poses")
         if image_size is not None:
             w, h = image_size
             gx, gy = np.meshgrid(np.arange(0.0, w, step), np.arange(0.0, h, step))
             pixels = np.column_stack([gx.ravel(), gy.ravel()])
+        elif points is not None:
+            points = as_points(points, 3)
+            pixels = np.concatenate([self.project(points, p, on_invalid="nan") for p in poses])
+            pixels = pixels[np.isfinite(pixels).all(axis=1)]
         pixels = as_points(pixels, 2, "pixels")
         ideal = self.pixels_to_ideal(pixels)
         ok = np.isfinite(ideal).all(axis=1)

@@ -41,6 +41,22 @@ def as_points(points, dim: int, name: str = "points", allow_nan: bool = False) -
     return arr
 
 
+def rotate(vectors: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """``vectors @ matrix`` for (N, 3) @ (3, k), column by column, shape (N, k).
+
+    A product this thin is memory-bound; through a multi-threaded BLAS on a busy 2-core
+    machine it was measured 8x slower (0.22 s against 0.03 s for 439k vectors) than done
+    directly, because the threads contend for the cores.
+
+    Examples
+    --------
+    >>> rotate(np.array([[1.0, 2.0, 3.0]]), np.eye(3)).tolist()
+    [[1.0, 2.0, 3.0]]
+    """
+    return np.stack([vectors[:, 0] * matrix[0, k] + vectors[:, 1] * matrix[1, k] +
+                     vectors[:, 2] * matrix[2, k] for k in range(matrix.shape[1])], axis=1)
+
+
 def to_homogeneous(points: np.ndarray) -> np.ndarray:
     """Append a column of ones: ``(N, d)`` -> ``(N, d + 1)``.
 

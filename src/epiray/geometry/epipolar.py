@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .arrays import as_points
+from .arrays import as_points, rotate
 from .model import ProjectionModel
 from .pose import Pose
 
@@ -81,7 +81,7 @@ def ideal_epipolar_lines(model: ProjectionModel, pose_a: Pose, pose_b: Pose, poi
     if np.linalg.norm(x0) < 1e-9 * (1.0 + np.linalg.norm(view_b.translation)):
         raise ValueError("the two views share the source position (zero baseline): "
                          "they have no epipolar geometry")
-    d = directions @ view_b.rotation.T
+    d = rotate(directions, view_b.rotation.T)
     f = model.f
     # Ideal point at depth s: f (x0_xy + s d_xy) / (x0_z + s d_z); its direction of motion
     # with s is constant: d_xy x0_z - x0_xy d_z.

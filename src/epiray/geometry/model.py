@@ -20,7 +20,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from .arrays import as_points
+from .arrays import as_points, rotate
 from .pose import Pose
 
 INVALID_POLICIES = ("warn", "nan", "raise")
@@ -163,9 +163,9 @@ class ProjectionModel(ABC):
         pixels = as_points(pixels, 2, "pixels")
         ideal = self.pixels_to_ideal(pixels)
         rays = np.concatenate([ideal, np.full((len(ideal), 1), float(self.f))], axis=1)
-        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        rays /= np.sqrt(np.einsum("ij,ij->i", rays, rays))[:, None]
         view = self.view_pose(pose)
-        return view.source_in_casting, rays @ view.rotation
+        return view.source_in_casting, rotate(rays, view.rotation)
 
     def linearized(self, *, image_size=None, pixels=None, points=None, poses=None,
                    step: float = 8.0):

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .arrays import as_points
+from .arrays import as_points, rotate
 
 
 def rotation_x(w: float) -> np.ndarray:
@@ -115,11 +115,13 @@ class Pose:
         ndarray, shape (N, 3)
         """
         points = as_points(points, 3, allow_nan=True)
-        return points @ self.rotation.T + self.translation
+        out = rotate(points, self.rotation.T)
+        out += self.translation
+        return out
 
     def apply_direction(self, directions) -> np.ndarray:
         """Rotate direction vectors (no translation), shape (N, 3) -> (N, 3)."""
-        return as_points(directions, 3, "directions", allow_nan=True) @ self.rotation.T
+        return rotate(as_points(directions, 3, "directions", allow_nan=True), self.rotation.T)
 
     def inverse(self) -> Pose:
         """The transform from X-ray back to casting coordinates."""

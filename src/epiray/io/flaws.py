@@ -1,0 +1,76 @@
+"""flaws.json: the exact 3-D truth of simulated or superimposed flaws in a series.
+
+Format: a JSON list of objects ``{"id": int, "kind": str, "position_mm": [X, Y, Z],
+"size_mm": [a, b, c], "frames": [int, ...]}`` (part coordinates, full diameters, the 1-based
+frames in which the flaw is visible and has a ground-truth box).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+FLAWS_FILE = "flaws.json"
+
+
+def write_flaws(path, flaws: list[dict]) -> None:
+    """Write flaw records atomically (see the module notes for the fields).
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "flaws.json"
+    >>> write_flaws(path, [{"id": 1, "position_mm": [0, 0, -20], "size_mm": [3, 3, 3],
+    ...                     "frames": [1, 2]}])
+    >>> read_flaws(path)[0]["frames"]
+    [1, 2]
+    """
+    path = Path(path)
+    records = []
+    for flaw in flaws:
+        records.append({
+            "id": int(flaw["id"]),
+            "kind": str(flaw.get("kind", "pore")),
+            "position_mm": [float(v) for v in np.asarray(flaw["position_mm"]).reshape(3)],
+            "size_mm": [float(v) for v in np.asarray(flaw["size_mm"]).reshape(-1)],
+            "frames": [int(v) for v in flaw.get("frames", [])],
+        })
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as handle:  # one flaw per line
+        handle.write("[\n" + ",\n".join(json.dumps(r) for r in records) + "\n]\n")
+    os.replace(tmp, path)
+
+
+def read_flaws(path) -> list[dict]:
+    """Read flaws.json, checking each record.
+
+    Raises
+    ------
+    ValueError
+        Naming the file and the record when a field is missing or malformed.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise OSError(f"{path}: file not found")
+    try:
+        records = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path}: not valid JSON ({error})") from None
+    if not isinstance(records, list):
+        raise ValueError(f"{path}: expected a JSON list of flaws")
+    for k, record in enumerate(records):
+        try:
+            record["id"] = int(record["id"])
+            record["position_mm"] = [float(v) for v in record["position_mm"]]
+            record["size_mm"] = [float(v) for v in record["size_mm"]]
+            record["frames"] = [int(v) for v in record.get("frames", [])]
+            record.setdefault("kind", "pore")
+        except (KeyError, TypeError, ValueError) as error:
+            raise ValueError(f"{path}: flaw record {k} is malformed ({error!r})") from None
+        if len(record["position_mm"]) != 3:
+            raise ValueError(f"{path}: flaw record {k}: position_mm needs 3 values")
+    return records

@@ -1,0 +1,185 @@
+"""Where flaws go and where they show: random placement inside metal, per-frame truth boxes."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import Pose, ProjectionModel
+from .detector import Detector
+from .flaws import Void, gas_pore, shrinkage_cluster
+from .phantom import Phantom
+
+
+@dataclass(frozen=True)
+class Flaw:
+    """One flaw: a gas pore (one void) or a shrinkage cluster (several), with an id.
+
+    Attributes
+    ----------
+    flaw_id : int
+        1-based id, as in flaws.json.
+    voids : tuple of Void
+    kind : str
+        ``"pore"`` or ``"shrinkage"``.
+    """
+
+    flaw_id: int
+    voids: tuple[Void, ...]
+    kind: str = "pore"
+
+    @property
+    def position_mm(self) -> np.ndarray:
+        """Reference 3-D position (the first void's centre), (3,) mm."""
+        return self.voids[0].centre
+
+    @property
+    def size_mm(self) -> np.ndarray:
+        """Extent of the flaw: the pore's diameters, or the cluster's bounding box, (3,) mm."""
+        if len(self.voids) == 1:
+            return self.voids[0].size_mm
+        pts = np.vstack([v.surface(60) for v in self.voids])
+        return pts.max(axis=0) - pts.min(axis=0)
+
+    def box(self, model: ProjectionModel, pose: Pose, image_size) -> np.ndarray | None:
+        """Pixel box ``[x1, y1, x2, y2]`` (0-based, integers) bounding the flaw's image.
+
+        None when the flaw does not project fully into the image.
+        """
+        outline = np.vstack([v.silhouette(model, pose) for v in self.voids])
+        if not np.isfinite(outline).all():
+            return None
+        low = np.floor(outline.min(axis=0))
+        high = np.ceil(outline.max(axis=0))
+        w, h = image_size
+        if low[0] < 0 or low[1] < 0 or high[0] > w - 1 or high[1] > h - 1:
+            return None
+        return np.concatenate([low, high])
+
+    def to_record(self, frames: Sequence[int]) -> dict:
+        """The flaws.json record."""
+        return {"id": self.flaw_id, "kind": self.kind,
+                "position_mm": self.position_mm.tolist(), "size_mm": self.size_mm.tolist(),
+                "frames": [int(f) for f in frames]}
+
+
+def visible(model: ProjectionModel, pose: Pose, points: np.ndarray, image_size,
+            detector: Detector | None, margin_px: float = 12.0) -> np.ndarray:
+    """Mask of points whose image lies inside the image and the field of view with a margin."""
+    px = model.project(points, pose, on_invalid="nan")
+    w, h = image_size
+    ok = np.isfinite(px).all(axis=1)
+    x, y = px[:, 0], px[:, 1]
+    with np.errstate(invalid="ignore"):
+        ok &= (x >= margin_px) & (x <= w - 1 - margin_px) & (y >= margin_px) & (
+            y <= h - 1 - margin_px)
+        if detector is not None and detector.fov_radius_px is not None:
+            cx, cy = detector.fov_centre_px or ((w - 1) / 2, (h - 1) / 2)
+            ok &= np.hypot(x - cx, y - cy) <= detector.fov_radius_px - margin_px
+    return ok
+
+
+def truth_boxes(flaws: Sequence[Flaw], model: ProjectionModel, poses: dict[int, Pose],
+                image_size, detector: Detector | None = None) -> tuple[dict, dict]:
+    """Ground-truth boxes per frame and the frames of each flaw.
+
+    A flaw has a box in a frame when its centre is inside the field of view (with a margin)
+    and its whole image is inside the image.
+
+    Returns
+    -------
+    boxes : dict
+        frame -> (K, 4) ``[x1, y1, x2, y2]`` 0-based.
+    frames : dict
+        flaw id -> sorted list of frames.
+    """
+    boxes: dict[int, list] = {}
+    frames: dict[int, list] = {f.flaw_id: [] for f in flaws}
+    for frame, pose in sorted(poses.items()):
+        for flaw in flaws:
+            if not visible(model, pose, flaw.position_mm[None], image_size, detector)[0]:
+                continue
+            box = flaw.box(model, pose, image_size)
+            if box is not None:
+                boxes.setdefault(frame, []).append(box)
+                frames[flaw.flaw_id].append(frame)
+    return {k: np.array(v) for k, v in boxes.items()}, frames
+
+
+def random_flaws(part: Phantom, n: int, rng: np.random.Generator, *,
+                 model: ProjectionModel | None = None, poses: Sequence[Pose] = (),
+                 image_size=(768, 572), detector: Detector | None = None,
+                 size_mm=(1.0, 8.0), shrinkage_fraction: float = 0.25,
+                 min_views: int = 3, accept=None, start_id: int = 1) -> list[Flaw]:
+    """Place ``n`` disjoint flaws at random inside the metal of a part.
+
+    Parameters
+    ----------
+    part : Phantom
+        Where the metal is (``part.contains``).
+    n : int
+        Number of flaws.
+    rng : numpy.random.Generator
+    model, poses, image_size, detector : optional
+        When poses are given, each flaw must be visible in at least ``min_views`` of them.
+    size_mm : (float, float)
+        Range of pore diameters (shrinkage clusters: their overall extent), mm.
+    shrinkage_fraction : float
+        Fraction of the flaws that are shrinkage clusters.
+    accept : callable, optional
+        Extra test ``accept(voids) -> bool`` (e.g. contrast on real images).
+
+    Returns
+    -------
+    list of Flaw
+
+    Raises
+    ------
+    ValueError
+        When the part has too little visible metal to place the flaws.
+    """
+    lo_size, hi_size = size_mm
+    if not 0 < lo_size <= hi_size:
+        raise ValueError(f"flaw sizes must be 0 < min <= max mm, got {size_mm}")
+    if n < 0:
+        raise ValueError(f"the number of flaws must be >= 0, got {n}")
+    low, high = part.bounds
+    flaws: list[Flaw] = []
+    taken: list[Void] = []
+    for _ in range(40):
+        if len(flaws) == n:
+            break
+        points = rng.uniform(low, high, (4000, 3))
+        points = points[part.contains(points)]
+        if poses and model is not None and len(points):
+            views = sum(visible(model, p, points, image_size, detector).astype(int)
+                        for p in poses)
+            points = points[views >= min(min_views, len(poses))]
+        for centre in points:
+            if len(flaws) == n:
+                break
+            flaw_id = start_id + len(flaws)
+            size = rng.uniform(lo_size, hi_size)
+            if rng.uniform() < shrinkage_fraction:
+                voids = shrinkage_cluster(centre, size, rng, flaw_id,
+                                          size_mm=(max(lo_size, 0.4 * size) * 0.4,
+                                                   max(lo_size, 0.4 * size)))
+                kind = "shrinkage"
+            else:
+                voids = [gas_pore(centre, size, rng, flaw_id)]
+                kind = "pore"
+            if not all(part.contains(np.vstack([v.centre, v.surface()])).all() for v in voids):
+                continue
+            if any(np.linalg.norm(v.centre - t.centre) < v.bounding_radius + t.bounding_radius
+                   + 1.0 for v in voids for t in taken):
+                continue
+            if accept is not None and not accept(voids):
+                continue
+            flaws.append(Flaw(flaw_id, tuple(voids), kind))
+            taken.extend(voids)
+    if len(flaws) < n:
+        raise ValueError(f"could place only {len(flaws)} of {n} flaws inside the visible metal "
+                         f"(sizes {size_mm} mm); use fewer or smaller flaws")
+    return flaws

@@ -7,13 +7,15 @@ STAMP := $(VENV)/.installed-stamp
 GDXRAY ?=
 DEMO_OUT ?= demo-output
 
-.PHONY: demo test lint bench clean
+.PHONY: install demo test lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
+
+install: $(STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/epiray demo --out $(DEMO_OUT) $(if $(GDXRAY),--gdxray $(GDXRAY),)

@@ -106,7 +106,7 @@ def epipolar_figure(model: ProjectionModel, pose_a, pose_b, points_a, image_a=No
                      label="epipolar line (linear model)" if i == 0 else None)
     if points_b is not None and len(points_b):
         axes[1].plot(points_b[:, 0], points_b[:, 1], "x", color="red", ms=9, mew=2,
-                     label="true match")
+                     label="true match (ground truth)")
     if len(points_a):
         axes[1].legend(loc="lower right", fontsize=8)
     return fig

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -13,6 +11,7 @@ import numpy as np
 from ..geometry.hyperbolic import HyperbolicModel
 from ..geometry.model import ProjectionModel
 from ..geometry.pose import Pose
+from .atomic import write_text_atomic
 from .gdxray import read_hyperbolic_model, write_hyperbolic_model
 
 FORMAT = "epiray-calibration"
@@ -70,17 +69,6 @@ def calibration_to_dict(calibration) -> dict:
     }
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(suffix=path.suffix, dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_calibration(path, calibration) -> None:
     """Write a calibration as calib.json (atomically).
 
@@ -97,7 +85,7 @@ def save_calibration(path, calibration) -> None:
     if not path.parent.is_dir():
         raise OSError(f"{path}: the folder {path.parent} does not exist")
     text = json.dumps(calibration_to_dict(calibration), indent=1, allow_nan=True)
-    _atomic_write(path, text + "\n")
+    write_text_atomic(path, text + "\n")
 
 
 def load_calibration(path) -> Calibration:

@@ -8,11 +8,11 @@ frames in which the flaw is visible and has a ground-truth box).
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from .atomic import write_text_atomic
 
 FLAWS_FILE = "flaws.json"
 
@@ -39,10 +39,8 @@ def write_flaws(path, flaws: list[dict]) -> None:
             "size_mm": [float(v) for v in np.asarray(flaw["size_mm"]).reshape(-1)],
             "frames": [int(v) for v in flaw.get("frames", [])],
         })
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as handle:  # one flaw per line
-        handle.write("[\n" + ",\n".join(json.dumps(r) for r in records) + "\n]\n")
-    os.replace(tmp, path)
+    # one flaw per line
+    write_text_atomic(path, "[\n" + ",\n".join(json.dumps(r) for r in records) + "\n]\n")
 
 
 def read_flaws(path) -> list[dict]:

@@ -7,9 +7,7 @@ GDXray stores 1-based MATLAB (row, column) calibration values and ``frame x1 x2 
 
 from __future__ import annotations
 
-import os
 import re
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -18,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry import HyperbolicModel, Pose
+from .atomic import write_text_atomic
 from .images import read_image
 
 MODEL_FILE = "HyperbolicModel.txt"
@@ -89,22 +88,15 @@ def read_ground_truth(path) -> dict[int, np.ndarray]:
     return {k: np.array(v) for k, v in boxes.items()}
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as handle:
-        handle.write(text)
-    os.replace(tmp, path)
-
-
 def write_hyperbolic_model(path, model: HyperbolicModel) -> None:
     """Write a model as GDXray's HyperbolicModel.txt."""
-    _atomic_write_text(Path(path), "".join(f"{v:16.7e}\n" for v in model.parameters))
+    write_text_atomic(Path(path), "".join(f"{v:16.7e}\n" for v in model.parameters))
 
 
 def write_manipulator_positions(path, poses: Sequence[Pose]) -> None:
     """Write poses as ManipulatorPosition.txt rows ``tx ty tz wx wy wz``."""
     rows = [" ".join(f"{v:16.7e}" for v in pose.to_manipulator()) for pose in poses]
-    _atomic_write_text(Path(path), "\n".join(rows) + "\n")
+    write_text_atomic(Path(path), "\n".join(rows) + "\n")
 
 
 def write_ground_truth(path, boxes: dict[int, np.ndarray]) -> None:
@@ -114,7 +106,7 @@ def write_ground_truth(path, boxes: dict[int, np.ndarray]) -> None:
         for x1, y1, x2, y2 in np.asarray(boxes[frame]).reshape(-1, 4):
             values = (frame, x1 + 1, x2 + 1, y1 + 1, y2 + 1)
             lines.append(" ".join(f"{v:16.7e}" for v in values))
-    _atomic_write_text(Path(path), "\n".join(lines) + ("\n" if lines else ""))
+    write_text_atomic(Path(path), "\n".join(lines) + ("\n" if lines else ""))
 
 
 @dataclass

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import cv2
 import numpy as np
+
+from .atomic import atomic_output
 
 
 class ImageReadError(OSError):
@@ -61,16 +61,10 @@ def write_image(path, image: np.ndarray) -> None:
         raise ValueError(f"{path}: can only write 2-D uint8/uint16 images, "
                          f"got {image.dtype} {image.shape}")
     suffix = path.suffix.lower()
-    fd, tmp = tempfile.mkstemp(suffix=suffix, dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_output(path) as tmp:
         if suffix in (".tif", ".tiff"):
             import tifffile
 
             tifffile.imwrite(tmp, image)
-        elif not cv2.imwrite(tmp, image):
+        elif not cv2.imwrite(str(tmp), image):
             raise OSError(f"{path}: OpenCV could not encode the image")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

@@ -5,11 +5,11 @@ from __future__ import annotations
 import base64
 import html
 import io
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from ..io.atomic import write_text_atomic
 
 
 def residual_figure(calibration, *, image_size=None, kinds=None):
@@ -123,11 +123,4 @@ def write_calibration_report(path, calibration, *, image_size=None) -> None:
     """
     path = Path(path)
     text = calibration_report_html(calibration, image_size=image_size)
-    fd, tmp = tempfile.mkstemp(suffix=".html", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(path, text)

@@ -65,7 +65,7 @@ def main() -> None:
                                                                        x_a, x_b, dr), repeat=9)
         d = epipolar_distances(model, pose_a, pose_b, x_a, x_b, depth_range)
         print(f"epipolar_distances 1000 x 1000, {label:13s}: {elapsed * 1e3:6.1f} ms "
-              f"({(d < 12).mean() * 100:.1f} % of pairs refined; target < 50 ms)")
+              f"({(d < 11).mean() * 100:.1f} % of pairs refined; target < 50 ms)")
 
 
 if __name__ == "__main__":

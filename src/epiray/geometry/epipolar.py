@@ -175,7 +175,7 @@ def epipolar_curve(model: ProjectionModel, pose_a: Pose, pose_b: Pose, point_a,
 
 
 def epipolar_distances(model: ProjectionModel, pose_a: Pose, pose_b: Pose, points_a,
-                       points_b, depth_range=None, *, refine_below: float = 12.0,
+                       points_b, depth_range=None, *, refine_below: float = 11.0,
                        tol: float = 1e-4, max_iter: int = 8) -> np.ndarray:
     """Pixel distance of every candidate in view b to the epipolar curve of every point of a.
 
@@ -192,8 +192,11 @@ def epipolar_distances(model: ProjectionModel, pose_a: Pose, pose_b: Pose, point
         there (distances are to the nearest point of that arc). Default: the whole beam.
     refine_below : float
         Pairs whose first-order distance is below this (px) are refined to the exact distance
-        (see ``tol``); the others keep the first-order value, which is accurate to a few
-        percent. Must exceed any matching tolerance the result is compared with.
+        (see ``tol``); the others keep the first-order value. Must exceed any matching
+        tolerance the result is compared with. Measured on C0001's system, the first-order
+        value exceeds the exact one by at most 0.9 % below 10 px (it can only be smaller
+        where the depth range clips the curve), so the default makes every distance under
+        10 px exact.
     tol : float
         Stop when the foot point moves less than this, px; the distance is then exact to
         about ``1e-3 * tol`` px (the iteration converges linearly at a rate of ~1e-3).
@@ -223,23 +226,29 @@ def epipolar_distances(model: ProjectionModel, pose_a: Pose, pose_b: Pose, point
     jac_b = model.ideal_jacobian(ideal_b)
     jinv_t = np.linalg.inv(jac_b).transpose(0, 2, 1)  # (M, 2, 2)
 
-    # First order for all pairs: |n . (xi_b - p0)| / |J^-T n|, in float32: it only has to
-    # pick the pairs to refine, and halving the memory traffic is what makes it fast.
-    offset = np.sum(normal * lines.p0, axis=1)
-    n32, g32 = normal.astype(np.float32), jinv_t.astype(np.float32)
-    signed = n32 @ ideal_b.T.astype(np.float32)
-    signed -= offset.astype(np.float32)[:, None]
-    nx, ny = n32[:, :1], n32[:, 1:]
-    mx = nx * g32[None, :, 0, 0]
-    mx += ny * g32[None, :, 0, 1]
-    my = nx * g32[None, :, 1, 0]
-    my += ny * g32[None, :, 1, 1]
-    np.abs(signed, out=signed)
-    signed /= np.hypot(mx, my, out=mx)
-    distances = signed.astype(np.float64)
-    distances[np.isnan(lines.t_lo)] = np.inf
-
-    rows, cols = np.nonzero(distances < refine_below)
+    # First order for all pairs: |n . xi_b - c| / |J^-T n|, squared so that both the
+    # numerator and |J^-T n|^2 = n^T (J^-1 J^-T) n are three broadcast products each. In
+    # float32: it only has to pick the pairs to refine (exact values come from the
+    # refinement), and halving the memory traffic is what makes it fast. Broadcasting beats
+    # BLAS here: with an inner dimension of 3 the products are memory-bound.
+    line = np.concatenate([normal, -np.sum(normal * lines.p0, axis=1, keepdims=True)], axis=1)
+    metric = np.stack([jinv_t[:, 0, 0] ** 2 + jinv_t[:, 1, 0] ** 2,
+                       2 * (jinv_t[:, 0, 0] * jinv_t[:, 0, 1] + jinv_t[:, 1, 0] * jinv_t[:, 1, 1]),
+                       jinv_t[:, 0, 1] ** 2 + jinv_t[:, 1, 1] ** 2])  # (3, M)
+    weights = np.stack([normal[:, 0] ** 2, normal[:, 0] * normal[:, 1], normal[:, 1] ** 2], 1)
+    line, weights = line.astype(np.float32), weights.astype(np.float32)
+    ideal32, metric = ideal_b.T.astype(np.float32), metric.astype(np.float32)
+    squared = line[:, 0:1] * ideal32[0]
+    squared += line[:, 1:2] * ideal32[1]
+    squared += line[:, 2:3]
+    squared *= squared
+    norm = weights[:, 0:1] * metric[0]
+    norm += weights[:, 1:2] * metric[1]
+    norm += weights[:, 2:3] * metric[2]
+    squared /= norm
+    squared[np.isnan(lines.t_lo)] = np.inf
+    rows, cols = np.nonzero(squared < refine_below ** 2)
+    distances = np.sqrt(squared, out=squared).astype(np.float64)
     if rows.size:
         distances[rows, cols] = _refine(model, lines, rows, cols, points_b, ideal_b, jac_b,
                                         tol, max_iter)

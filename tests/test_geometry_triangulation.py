@@ -102,8 +102,11 @@ def test_volumes_contain_and_intersect():
     cylinder = Cylinder(50.0, -20.0, 20.0, inner_radius=10.0)
     assert cylinder.contains([[30, 0, 0], [5, 0, 0], [30, 0, 25]]).tolist() == [True, False,
                                                                                  False]
-    # a beam across the axis: chord of the outer cylinder
-    depth = cylinder.ray_interval([-100, 0, 0], [[1, 0, 0]])
+    # beams from one source (3,) across the axis: chords of the outer cylinder
+    depth = cylinder.ray_interval([-100, 0, 0], [[1, 0, 0], [0.96, 0.28, 0], [0, 1, 0]])
     np.testing.assert_allclose(depth[0], [50, 150])
+    half = np.sqrt(50.0**2 - 28.0**2)  # the beam passes 28 mm from the axis
+    np.testing.assert_allclose(depth[1], [96 - half, 96 + half])
+    assert np.isnan(depth[2]).all()
     with pytest.raises(ValueError):
         Box([0, 0, 0], [0, 1, 1])

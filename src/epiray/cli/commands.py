@@ -1,3 +1,3 @@
 """Imports every command module so that each registers its commands on the root app."""
 
-from . import calibrate, demo, epipolar, simulate  # noqa: F401
+from . import calibrate, demo, epipolar, inspect, simulate  # noqa: F401

@@ -106,8 +106,8 @@ class Cylinder:
 
     def ray_interval(self, origin, directions) -> np.ndarray:
         """Depths (N, 2) in mm where rays meet the outer cylinder (bore ignored); NaN if missed."""
-        o = np.asarray(origin, float).reshape(-1, 3)
         d = as_points(directions, 3, "directions")
+        o = np.broadcast_to(np.asarray(origin, float).reshape(-1, 3), d.shape)
         ox, oy = o[:, 0] - self.centre[0], o[:, 1] - self.centre[1]
         a = d[:, 0] ** 2 + d[:, 1] ** 2
         b = 2 * (ox * d[:, 0] + oy * d[:, 1])

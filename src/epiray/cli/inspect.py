@@ -1,0 +1,158 @@
+"""``epiray inspect`` and ``epiray evaluate``: automated multiple-view inspection."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from ._app import app, console
+
+
+def parse_frames(text: str | None, available: list[int]) -> list[int] | None:
+    """``"odd"``, ``"even"``, ``"1-18"``, ``"1,3,5"`` (or combinations by commas) -> frames."""
+    if not text:
+        return None
+    chosen: set[int] = set()
+    for item in text.split(","):
+        item = item.strip()
+        if item in ("odd", "even"):
+            chosen |= {f for f in available if f % 2 == (item == "odd")}
+        elif "-" in item:
+            try:
+                lo, hi = (int(v) for v in item.split("-"))
+            except ValueError:
+                raise typer.BadParameter(f"a frame range is 'a-b', got {item!r}") from None
+            chosen |= {f for f in available if lo <= f <= hi}
+        elif item:
+            try:
+                chosen.add(int(item))
+            except ValueError:
+                raise typer.BadParameter(f"frames: 'odd', 'even', 'a-b' or numbers, got "
+                                         f"{item!r}") from None
+    missing = sorted(chosen - set(available))
+    if missing:
+        raise typer.BadParameter(f"no such frame(s) in the series: {missing[:5]}")
+    return sorted(chosen)
+
+
+def parse_volume(text: str | None):
+    """``box:x1,y1,z1,x2,y2,z2`` | ``cylinder:r,zmin,zmax[,cx,cy]`` | a JSON file -> volume."""
+    if not text:
+        return None
+    import json
+
+    from ..geometry.volume import Box, Cylinder
+    from ..inspection.parameters import volume_from_dict
+
+    kind, _, values = text.partition(":")
+    try:
+        if kind == "box":
+            v = [float(x) for x in values.split(",")]
+            if len(v) != 6:
+                raise ValueError("a box needs 6 values")
+            return Box(v[:3], v[3:])
+        if kind == "cylinder":
+            v = [float(x) for x in values.split(",")]
+            if len(v) not in (3, 5):
+                raise ValueError("a cylinder needs r,zmin,zmax[,cx,cy]")
+            return Cylinder(v[0], v[1], v[2], tuple(v[3:5]) if len(v) == 5 else (0.0, 0.0))
+        path = Path(text)
+        if path.is_file():
+            return volume_from_dict(json.loads(path.read_text()))
+    except (ValueError, TypeError, KeyError) as error:
+        raise typer.BadParameter(f"--volume {text!r}: {error}") from None
+    raise typer.BadParameter(f"--volume {text!r}: expected box:..., cylinder:... or a JSON file")
+
+
+@app.command("inspect")
+def inspect_command(
+    series: Path = typer.Argument(..., help="GDXray series folder (images, calibration, poses)."),
+    output: Path = typer.Option(..., "-o", "--output", help="results.json to write."),
+    report: Path | None = typer.Option(None, "--report", help="Also write an HTML report."),
+    single_view: bool = typer.Option(
+        False, "--single-view", help="Write the potential flaws before tracking instead."),
+    volume: str | None = typer.Option(
+        None, "--volume", help="Casting volume: box:x1,y1,z1,x2,y2,z2 | cylinder:r,zmin,zmax "
+        "| JSON file; default: the series' casting_volume.json, C0001's, or a generic one."),
+    frames: str | None = typer.Option(
+        None, "--frames", help="Inspect only these frames: odd, even, a-b, or a list."),
+    symmetry: int = typer.Option(
+        0, "--symmetry", min=0, help="The part repeats every 360/N degrees about its axis "
+        "(5-spoke wheel: 5); default: the series' casting_volume.json, else none."),
+):
+    """Find the flaws of a casting in an X-ray sequence (multiple-view tracking)."""
+    from ..inspection.series import inspect_series
+    from ..io import load_gdxray
+    from ..io.results import results_to_dict, write_results
+
+    loaded = load_gdxray(series)
+    chosen = parse_frames(frames, loaded.frames)
+    start = time.perf_counter()
+    from ..inspection.parameters import InspectionParameters
+
+    given = parse_volume(volume)
+    result, skipped, source = inspect_series(
+        loaded, InspectionParameters(symmetry_order=symmetry), volume=given, frames=chosen)
+    elapsed = time.perf_counter() - start
+    for frame, reason in skipped:
+        console.print(f"[yellow]warning:[/yellow] frame {frame} skipped: {reason}",
+                      highlight=False)
+    params = result.parameters.to_dict()
+    params["casting_volume"] = source
+    document = results_to_dict(result, mode="single-view" if single_view else "tracked",
+                               series=str(series), skipped=skipped, parameters=params)
+    if not single_view:  # kept so that `evaluate` can show what tracking removes
+        document["single_view_detections"] = results_to_dict(
+            result, mode="single-view")["detections"]
+    write_results(output, document)
+    n_single = sum(len(b) for b in result.single_view.values())
+    n_tracked = sum(len(b) for b in result.detections.values())
+    Console().print(f"{len(result.frames)} frames in {elapsed:.2f} s "
+                    f"({len(result.frames) / elapsed:.1f} frames/s): {n_single} potential "
+                    f"flaws, {len(result.flaws)} flaws tracked with {n_tracked} detections "
+                    f"-> {output}", highlight=False)
+    if report is not None:
+        from ..report.inspection_report import write_inspection_report
+
+        write_inspection_report(report, loaded, result, volume=given,
+                                truth=_truth_or_none(loaded))
+        Console().print(f"report -> {report}", highlight=False)
+
+
+def _truth_or_none(series):
+    return {f: series.ground_truth(f) for f in series.frames} if series.has_ground_truth \
+        else None
+
+
+@app.command("evaluate")
+def evaluate_command(
+    results: Path = typer.Argument(..., help="results.json written by `epiray inspect`."),
+    series: Path = typer.Argument(..., help="The series folder, with ground_truth.txt."),
+):
+    """Box-level (and flaw-level) precision and recall against the series' ground truth."""
+    from ..inspection.evaluation import evaluate_series
+    from ..io import load_gdxray
+    from ..io.results import read_results
+
+    document = read_results(results)
+    loaded = load_gdxray(series)
+    if not loaded.has_ground_truth:
+        raise ValueError(f"{series}: no ground_truth.txt to evaluate against")
+    rows = evaluate_series(document, loaded)
+    table = Table(title=f"{results.name} against {series.name}")
+    for column in ("result", "level", "truth", "found", "recall", "output", "correct",
+                   "precision"):
+        table.add_column(column, justify="right" if column not in ("result", "level")
+                         else "left")
+    for row in rows:
+        table.add_row(row["result"], row["level"], str(row["truth"]), str(row["found"]),
+                      f"{row['recall']:.3f}", str(row["output"]), str(row["correct"]),
+                      f"{row['precision']:.3f}")
+    Console(width=120).print(table)
+    for row in rows:
+        if row.get("note"):
+            Console().print(f"{row['result']} {row['level']}: {row['note']}", highlight=False)

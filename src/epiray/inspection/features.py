@@ -1,0 +1,194 @@
+"""Features of potential flaws: radial grey-level profile, contrast, size, shape.
+
+All computed at once for K regions from ``(K, 2W+1, 2W+1)`` windows cut out around their
+centres (fancy indexing, no loop over regions).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+RADIUS_PX = 12  # half-side of the window the features look at
+_RING = (7, 11)  # radii of the neighbourhood ring, px
+
+
+def _geometry():
+    """Offsets, radii, ring indices and the ring-averaging matrix of the window (cached)."""
+    if not _GEOMETRY:
+        offsets = np.arange(-RADIUS_PX, RADIUS_PX + 1)
+        dy, dx = np.meshgrid(offsets, offsets, indexing="ij")
+        radius = np.hypot(dx, dy)
+        ring_index = np.minimum(np.rint(radius).astype(np.intp), RADIUS_PX).ravel()
+        counts = np.bincount(ring_index, minlength=RADIUS_PX + 1)[:RADIUS_PX]
+        onehot = np.zeros((ring_index.size, RADIUS_PX + 1), np.float32)
+        onehot[np.arange(ring_index.size), ring_index] = 1.0
+        _GEOMETRY.update(dx=dx, dy=dy, radius=radius, counts=counts, onehot=onehot)
+    return _GEOMETRY
+
+
+_GEOMETRY: dict = {}
+
+
+def _windows(image: np.ndarray, centres: np.ndarray, half: int) -> np.ndarray:
+    padded = np.pad(image.astype(np.float32), half, mode="edge")
+    c = np.rint(centres).astype(np.intp)
+    offsets = np.arange(-half, half + 1)
+    rows = c[:, 1, None, None] + half + offsets[None, :, None]
+    cols = c[:, 0, None, None] + half + offsets[None, None, :]
+    return padded[rows, cols]
+
+
+def region_features(image: np.ndarray, centres: np.ndarray) -> dict[str, np.ndarray]:
+    """Features of the regions centred at ``centres``.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W)
+        The grey image (as read).
+    centres : ndarray, shape (K, 2)
+        Region centres ``(x, y)``, px.
+
+    Returns
+    -------
+    dict of ndarray, each (K,) unless noted
+        ``profile`` (K, 12): mean grey value on rings of radius 0..11 px (the grey-level
+        profile across the region); ``contrast``: centre (radius <= 2 px) minus the
+        neighbourhood ring (7-11 px), grey levels; ``relative_contrast``: contrast divided by
+        the ring's mean; ``radius_px``: radius where the profile falls to half the contrast;
+        ``area_px``: pixels above half contrast within that radius; ``elongation``: ratio
+        of the eigenvalues of the second moments of the excess grey value (1 = round);
+        ``ring_std``: grey-level standard deviation on the ring (busy neighbourhood).
+
+    Examples
+    --------
+    >>> yy, xx = np.mgrid[:60, :60]
+    >>> img = 100 + 20 * np.exp(-((xx - 30) ** 2 + (yy - 30) ** 2) / 18.0)
+    >>> f = region_features(img, np.array([[30.0, 30.0]]))
+    >>> bool(15 < f["contrast"][0] < 21), bool(2 < f["radius_px"][0] < 5)
+    (True, True)
+    """
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+    k = len(centres)
+    if k == 0:
+        empty = np.zeros(0)
+        return {"profile": np.zeros((0, RADIUS_PX)), "contrast": empty,
+                "relative_contrast": empty, "radius_px": empty, "area_px": empty,
+                "elongation": empty, "ring_std": empty}
+    win = _windows(image, centres, RADIUS_PX)
+    g = _geometry()
+    dx, dy, radius = g["dx"], g["dy"], g["radius"]
+    flat = win.reshape(k, -1)
+    # Ring means as one matrix product: (K, pixels) @ (pixels, rings).
+    profile = (flat @ g["onehot"])[:, :RADIUS_PX] / g["counts"]
+    ring = (radius >= _RING[0]) & (radius <= _RING[1])
+    ring_mean = flat[:, ring.ravel()].mean(axis=1)
+    ring_std = flat[:, ring.ravel()].std(axis=1)
+    centre_mean = flat[:, (radius <= 2).ravel()].mean(axis=1)
+    contrast = centre_mean - ring_mean
+    excess = profile - ring_mean[:, None]
+    half = 0.5 * np.maximum(contrast, 1e-6)
+    below = excess < half[:, None]
+    below[:, -1] = True
+    radius_px = np.argmax(below, axis=1).astype(np.float64)
+    above = (win - ring_mean[:, None, None]) > half[:, None, None]
+    area = (above & (radius[None] <= np.maximum(radius_px, 1)[:, None, None])).sum(axis=(1, 2))
+    weight = np.clip(win - ring_mean[:, None, None], 0, None) * (radius[None] <= _RING[0])
+    total = weight.sum(axis=(1, 2)) + 1e-9
+    mx = (weight * dx).sum(axis=(1, 2)) / total
+    my = (weight * dy).sum(axis=(1, 2)) / total
+    cxx = (weight * dx * dx).sum(axis=(1, 2)) / total - mx * mx
+    cyy = (weight * dy * dy).sum(axis=(1, 2)) / total - my * my
+    cxy = (weight * dx * dy).sum(axis=(1, 2)) / total - mx * my
+    root = np.sqrt(((cxx - cyy) / 2) ** 2 + cxy ** 2)
+    mean = (cxx + cyy) / 2
+    elongation = np.sqrt(np.maximum(mean + root, 1e-9) / np.maximum(mean - root, 1e-9))
+    return {"profile": profile, "contrast": contrast,
+            "relative_contrast": contrast / np.maximum(ring_mean, 1.0),
+            "radius_px": radius_px, "area_px": area.astype(np.float64),
+            "elongation": elongation, "ring_std": ring_std}
+
+
+def boxes_around(centres: np.ndarray, radius_px: np.ndarray, shape: tuple[int, int],
+                 min_half: float = 6.0, max_half: float = 20.0) -> np.ndarray:
+    """Boxes ``(K, 4)`` ``[x1, y1, x2, y2]`` centred on regions, clipped to the image.
+
+    The half-side is the region's half-contrast radius plus 2 px, within
+    ``[min_half, max_half]``.
+
+    Examples
+    --------
+    >>> boxes_around(np.array([[10.0, 10.0]]), np.array([3.0]), (100, 100)).tolist()
+    [[4.0, 4.0, 16.0, 16.0]]
+    """
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+    half = np.clip(np.asarray(radius_px, dtype=np.float64) + 2.0, min_half, max_half)
+    h, w = shape
+    boxes = np.concatenate([centres - half[:, None], centres + half[:, None]], axis=1)
+    boxes[:, [0, 2]] = np.clip(boxes[:, [0, 2]], 0, w - 1)
+    boxes[:, [1, 3]] = np.clip(boxes[:, [1, 3]], 0, h - 1)
+    return boxes
+
+
+def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0, radius: int = 7,
+                    iterations: int = 6) -> np.ndarray:
+    """Sub-pixel centre of a blob: least-squares fit of a Gaussian on a sloping plane.
+
+    Model over the ``radius`` window of the log image: ``a + b u + c v + A exp(-((u - u0)^2 +
+    (v - v0)^2) / (2 sigma^2))``, by Gauss-Newton on all six parameters. The plane absorbs
+    the background gradient that pulls simpler estimates (centroids, response peaks) off
+    the centre. Falls back to ``pixel`` when the fit does not converge to a bright blob
+    within 3 px.
+
+    Parameters
+    ----------
+    image : ndarray, (H, W)
+        The grey image (as read; the fit is done on its log).
+    pixel : array_like, (2,)
+        Starting centre ``(x, y)``, px.
+    sigma : float
+        Blob scale, px.
+
+    Returns
+    -------
+    ndarray, (2,)
+
+    Examples
+    --------
+    >>> yy, xx = np.mgrid[:40, :40]
+    >>> blob = np.exp(-((xx - 20.3) ** 2 + (yy - 19.6) ** 2) / 8.0)
+    >>> img = 100 * np.exp(0.02 * xx + 0.15 * blob)  # attenuation: multiplicative
+    >>> np.round(fit_blob_centre(img, (20, 20)), 2).tolist()
+    [20.3, 19.6]
+    """
+    pixel = np.asarray(pixel, dtype=np.float64)
+    h, w = image.shape
+    gx, gy = int(round(pixel[0])), int(round(pixel[1]))
+    if not (radius <= gx < w - radius and radius <= gy < h - radius):
+        return pixel
+    win = np.log1p(image[gy - radius:gy + radius + 1, gx - radius:gx + radius + 1]
+                   .astype(np.float64)).ravel()
+    o = np.arange(-radius, radius + 1, dtype=np.float64)
+    v, u = np.meshgrid(o, o, indexing="ij")
+    u, v = u.ravel(), v.ravel()
+    u0, v0 = pixel[0] - gx, pixel[1] - gy
+    s2 = sigma * sigma
+    params = None
+    for _ in range(iterations):
+        g = np.exp(-((u - u0) ** 2 + (v - v0) ** 2) / (2 * s2))
+        design = np.stack([np.ones_like(u), u, v, g], axis=1)
+        lin = np.linalg.lstsq(design, win, rcond=None)[0]
+        amp = lin[3]
+        if amp <= 0:
+            return pixel
+        # Linearise in the centre too: d model / d u0 = A g (u - u0) / s2.
+        jac = np.concatenate([design, (amp * g * (u - u0) / s2)[:, None],
+                              (amp * g * (v - v0) / s2)[:, None]], axis=1)
+        resid = win - design @ lin
+        step = np.linalg.lstsq(jac, resid, rcond=None)[0]
+        u0, v0 = u0 + step[4], v0 + step[5]
+        params = (u0, v0)
+        if abs(step[4]) < 1e-4 and abs(step[5]) < 1e-4:
+            break
+    if params is None or not np.isfinite(params).all() or np.hypot(*params) > 3.0:
+        return pixel
+    return np.array([gx + u0, gy + v0])

@@ -1,0 +1,170 @@
+"""The global parameters of the inspection pipeline, and the documented C0001 casting volume.
+
+Every number of the pipeline lives here, with its unit and its reason. They are global: the
+same values serve every frame and every series (real C0001 and simulated); nothing is tuned
+per frame. The values were chosen on the odd frames of C0001 and checked on the even ones
+(see ``benchmarks/inspection.py`` and the report of issue 5).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+from ..geometry.volume import Box, Cylinder
+
+
+@dataclass(frozen=True)
+class InspectionParameters:
+    """Parameters of :func:`epiray.inspection.inspect_sequence`.
+
+    Attributes
+    ----------
+    dark_fraction, bright_fraction : float
+        The casting mask keeps pixels whose grey value lies between these fractions of the
+        frame's range (1st to 99.5th percentile): darker is outside the intensifier's field,
+        brighter is open background (no material) or a bore.
+    mask_erosion_px : int
+        The mask is eroded by this many pixels so that the edge of the material (a strong
+        step) does not count as a flaw.
+    sigmas_px : tuple of float
+        Scales of the Hessian blob response (Gaussian sigma, px); the response is the best of
+        them (flaws of 2-10 mm span about 5-30 px).
+    local_window_px : int
+        Side of the window whose mean response normalises the response (px): a flaw must stand
+        out from its own neighbourhood, which damps textured regions and edges.
+    tolerance_px : int
+        Half-side of the square in which the response is maximised when sampled at a projected
+        point (px): absorbs calibration error (about a pixel on C0001).
+    single_evidence : float
+        Evidence (``-log10`` of the frame's tail probability) a local maximum needs to be a
+        single-view potential flaw.
+    seed_evidence : float
+        Evidence a local maximum needs to seed 3-D hypotheses (lower: high recall).
+    seeds_per_frame : int
+        At most this many seeds per frame (the strongest), which keeps the cost linear.
+    pair_angle_deg : float
+        Seeds of two views are paired when the views' rotation differs by at most this.
+    epipolar_tolerance_px : float
+        Largest distance of a paired seed to the epipolar curve of the other, px.
+    window_angle_deg : float
+        A hypothesis is scored on the views within this rotation of its seed views.
+    evidence_floor : float
+        Evidence below this counts as nothing when accumulated along a hypothesis (the noise
+        of a random pixel has mean evidence 0.43).
+    score_unit_deg : float
+        Evidence is accumulated per this much rotation (each view weighted by the rotation
+        it stands for), so scores mean the same for sequences of 5 or 10 degree steps.
+    min_score : float
+        Accumulated evidence (weighted sum of ``evidence - evidence_floor`` over the
+        detected views) a track needs to be a flaw.
+    candidate_fraction : float
+        Hypotheses scoring at least this fraction of ``min_score`` are refined into tracks.
+    min_completeness : float
+        A flaw must be detected in at least this fraction of the views between its first and
+        last detection in which it projects into the casting (gaps of missed detections are
+        tolerated, patchy coincidences are not).
+    search_radius_px : float
+        When refining a track, the peak nearest the predicted point is searched within this
+        radius in each view (px).
+    look_evidence : float
+        Evidence a refined peak needs in a view to be a detection of the track there
+        ("look again" where single-view detection missed).
+    min_views : int
+        A flaw must be detected in at least this many views.
+    max_rms_px : float
+        Largest RMS reprojection residual of an accepted flaw, px.
+    volume_margin_mm : float
+        The 3-D point must lie inside the casting volume grown by this margin, mm.
+    duplicate_px : float
+        Two hypotheses whose projections are closer than this (median over views, px) are the
+        same flaw.
+    merge_px : float
+        Accepted tracks whose detections are closer than this (median over shared views, px)
+        are one flaw (a large flaw holds several maxima).
+    fit_sigma_px : float
+        Scale of the Gaussian fitted to each final detection for its sub-pixel centre, px.
+    symmetry_order : int
+        Knowledge of the part: it repeats every ``360 / symmetry_order`` degrees about the
+        casting z axis (a 5-spoke wheel: 5). A track whose symmetric copies show evidence too
+        is a structure, not a flaw. 0: unknown, no such test (the default, and C0001's).
+    symmetry_ratio : float
+        A copy showing at least this fraction of the track's own evidence marks a structure.
+    """
+
+    dark_fraction: float = 0.06
+    bright_fraction: float = 0.92
+    mask_erosion_px: int = 5
+    sigmas_px: tuple = (1.5, 2.5)
+    local_window_px: int = 61
+    tolerance_px: int = 2
+    single_evidence: float = 2.5
+    seed_evidence: float = 1.0
+    seeds_per_frame: int = 60
+    pair_angle_deg: float = 11.0
+    epipolar_tolerance_px: float = 2.0
+    window_angle_deg: float = 65.0
+    evidence_floor: float = 1.5
+    score_unit_deg: float = 5.0
+    min_score: float = 11.0
+    candidate_fraction: float = 0.5
+    min_completeness: float = 0.8
+    search_radius_px: float = 4.0
+    look_evidence: float = 1.3
+    min_views: int = 5
+    max_rms_px: float = 2.0
+    volume_margin_mm: float = 5.0
+    duplicate_px: float = 8.0
+    merge_px: float = 16.0
+    fit_sigma_px: float = 2.0
+    symmetry_order: int = 0
+    symmetry_ratio: float = 0.5
+
+    def to_dict(self) -> dict:
+        """The parameters as a plain dict (for results.json)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> InspectionParameters:
+        """Parameters from a dict; unknown keys raise ``ValueError``."""
+        known = {f.name for f in fields(cls)}
+        unknown = set(values) - known
+        if unknown:
+            raise ValueError(f"unknown inspection parameter(s): {sorted(unknown)}")
+        return cls(**values)
+
+
+# The C0001 wheel in its casting coordinates (the frame of ManipulatorPosition.txt). The
+# manipulator turns the wheel about the casting Z axis through the origin, so the wheel is a
+# cylinder on that axis. The six flaws of the ground truth triangulate to radii of 48-150 mm
+# and Z from -30 to 0 mm (for instance (-48, -1, -20), (-97, -110, -26), (-46, 52, -13)); the
+# images show the hub, spokes and rim of an aluminium wheel of about 16 inches (rim radius
+# near 200 mm). The volume below is that wheel with a generous margin in depth, where the
+# images constrain the triangulated depth only to a few millimetres (the rotation axis is
+# almost parallel to the beam): radius 230 mm, Z from -90 to 50 mm.
+C0001_VOLUME = Cylinder(radius=230.0, z_min=-90.0, z_max=50.0)
+
+
+def volume_from_dict(data: dict) -> Box | Cylinder:
+    """A casting volume from ``{"box": {"lower", "upper"}}`` or ``{"cylinder": {...}}``.
+
+    Examples
+    --------
+    >>> volume_from_dict({"box": {"lower": [0, 0, 0], "upper": [1, 1, 1]}})
+    Box(lower=(0.0, 0.0, 0.0), upper=(1.0, 1.0, 1.0))
+    """
+    if "box" in data:
+        return Box(**data["box"])
+    if "cylinder" in data:
+        values = dict(data["cylinder"])
+        if "centre" in values:
+            values["centre"] = tuple(values["centre"])
+        return Cylinder(**values)
+    raise ValueError(f"a casting volume needs a 'box' or a 'cylinder' entry, got {sorted(data)}")
+
+
+def volume_to_dict(volume: Box | Cylinder) -> dict:
+    """The inverse of :func:`volume_from_dict`."""
+    if isinstance(volume, Box):
+        return {"box": {"lower": list(volume.lower), "upper": list(volume.upper)}}
+    return {"cylinder": {"radius": volume.radius, "z_min": volume.z_min, "z_max": volume.z_max,
+                         "centre": list(volume.centre), "inner_radius": volume.inner_radius}}

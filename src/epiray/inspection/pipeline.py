@@ -1,0 +1,225 @@
+"""The inspection pipeline: potential flaws per image, matching, tracking, 3-D verification."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..geometry.model import ProjectionModel
+from ..geometry.pose import Pose
+from .features import boxes_around, region_features
+from .matching import match_pairs, rotation_angles
+from .parameters import InspectionParameters
+from .potential import FrameEvidence, analyse_frame
+from .tracking import Track, merge_tracks, score_hypotheses, track_flaws
+from .views import ViewSet
+
+
+@dataclass
+class Flaw:
+    """An accepted flaw: a 3-D point and its detections.
+
+    Attributes
+    ----------
+    id : int
+    position_mm : ndarray, (3,)
+    frames : list of int
+        Frame numbers where it is detected.
+    pixels : ndarray, (V, 2)
+        Its detected centre in those frames, px.
+    boxes : ndarray, (V, 4)
+    reprojection_rms_px : float
+    score : float
+        Accumulated evidence along the track.
+    """
+
+    id: int
+    position_mm: np.ndarray
+    frames: list
+    pixels: np.ndarray
+    boxes: np.ndarray
+    reprojection_rms_px: float
+    score: float
+
+
+@dataclass
+class InspectionResult:
+    """What :func:`inspect_sequence` finds.
+
+    Attributes
+    ----------
+    frames : list of int
+        The frames inspected (readable ones), in sequence order.
+    flaws : list of Flaw
+    detections : dict frame -> ndarray (K, 4)
+        Final (tracked) boxes per frame.
+    detection_flaw : dict frame -> ndarray (K,) of int
+        The flaw id of each box.
+    single_view : dict frame -> ndarray (K, 4)
+        Potential flaws before tracking (evidence >= ``single_evidence``).
+    tracks : list of Track
+        Every refined track, accepted or rejected (diagnostics).
+    evidence : dict frame -> FrameEvidence
+        The single-view analysis (kept for the report).
+    timings : dict
+        Seconds per stage.
+    messages : list of str
+        Notes for the user (skipped frames).
+    parameters : InspectionParameters
+        The parameters used.
+    hypotheses : int
+        Number of 3-D hypotheses from matched pairs.
+    single_view_features : dict frame -> dict
+        Features of the single-view potential flaws.
+    """
+
+    frames: list
+    flaws: list
+    detections: dict
+    detection_flaw: dict
+    single_view: dict
+    tracks: list = field(repr=False, default_factory=list)
+    evidence: dict = field(repr=False, default_factory=dict)
+    timings: dict = field(default_factory=dict)
+    messages: list = field(default_factory=list)
+    parameters: InspectionParameters = field(default_factory=InspectionParameters)
+    hypotheses: int = 0
+    single_view_features: dict = field(repr=False, default_factory=dict)
+
+
+def single_view_boxes(image: np.ndarray, frame: FrameEvidence,
+                      params: InspectionParameters) -> tuple[np.ndarray, dict]:
+    """Boxes and features of the potential flaws of one frame.
+
+    Returns
+    -------
+    boxes : ndarray, (K, 4)
+    features : dict of ndarray (K, ...)
+        See :func:`epiray.inspection.features.region_features`, plus ``evidence``.
+    """
+    keep = frame.peak_evidence >= params.single_evidence
+    centres = frame.peaks[keep]
+    features = region_features(image, centres)
+    features["evidence"] = frame.peak_evidence[keep]
+    return boxes_around(centres, features["radius_px"], frame.shape), features
+
+
+def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose],
+                     model: ProjectionModel, volume, params: InspectionParameters | None = None
+                     ) -> InspectionResult:
+    """Find the flaws of a casting in an X-ray sequence.
+
+    Parameters
+    ----------
+    images : mapping frame -> ndarray (H, W)
+        The images (all of one size).
+    poses : mapping frame -> Pose
+        The manipulator pose of every frame in ``images``.
+    model : ProjectionModel
+        The imaging model (calibration).
+    volume : Box or Cylinder
+        The casting in casting coordinates: flaws must lie inside, and epipolar curves are
+        cut to it.
+    params : InspectionParameters, optional
+
+    Returns
+    -------
+    InspectionResult
+
+    Raises
+    ------
+    ValueError
+        When images differ in size or a frame has no pose.
+
+    Examples
+    --------
+    >>> from epiray import HyperbolicModel
+    >>> from epiray.inspection.parameters import C0001_VOLUME
+    >>> poses = {f: Pose.from_manipulator(1.27, 88, 510, 0.032, 0, 0.087 * f) for f in (1, 2)}
+    >>> images = {f: np.full((64, 64), 100, np.uint8) for f in poses}
+    >>> r = inspect_sequence(images, poses, HyperbolicModel.c0001(), C0001_VOLUME)
+    >>> r.flaws
+    []
+    """
+    params = params or InspectionParameters()
+    order = sorted(images)
+    sizes = {np.shape(images[f]) for f in order}
+    if len(sizes) > 1:
+        raise ValueError(f"images of different sizes in one sequence: {sorted(sizes)}")
+    missing = [f for f in order if f not in poses]
+    if missing:
+        raise ValueError(f"no manipulator pose for frame(s) {missing}")
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    evidence = [analyse_frame(images[f], params) for f in order]
+    single, single_features = {}, {}
+    for f, ev in zip(order, evidence, strict=True):
+        single[f], single_features[f] = single_view_boxes(images[f], ev, params)
+    timings["potential_flaws"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    pose_list = [poses[f] for f in order]
+    angles = rotation_angles(pose_list)
+    seeds = [ev.peaks[: params.seeds_per_frame] for ev in evidence]
+    hyp = match_pairs(model, pose_list, seeds, volume, pair_angle_deg=params.pair_angle_deg,
+                      tolerance_px=params.epipolar_tolerance_px,
+                      margin_mm=params.volume_margin_mm)
+    timings["matching"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    views = ViewSet(model, pose_list)
+    scores = score_hypotheses(views, evidence, hyp, angles, params)
+    tracks = track_flaws(views, evidence, hyp, scores, angles, volume, params,
+                         [images[f] for f in order])
+    timings["tracking"] = time.perf_counter() - t0
+
+    flaws, detections, owner = _collect(model, pose_list, order, images, tracks, evidence,
+                                        params)
+    return InspectionResult(order, flaws, detections, owner, single, tracks,
+                            dict(zip(order, evidence, strict=True)), timings, [], params,
+                            len(hyp), single_features)
+
+
+def _collect(model, poses, order: Sequence[int], images, tracks: list[Track],
+             evidence: Sequence[FrameEvidence], params: InspectionParameters):
+    """Merge accepted tracks into flaws; boxes per view (union over merged tracks)."""
+    accepted = sorted((t for t in tracks if t.accepted), key=lambda t: -t.score)
+    shape = evidence[0].shape
+    viewset = ViewSet(model, poses)
+    flaws = []
+    for group in merge_tracks(accepted, params.merge_px):
+        members = [accepted[i] for i in group]
+        views = np.unique(np.concatenate([t.views for t in members]))
+        pixels, boxes = [], []
+        for k in views:
+            hits = [(t.pixels[t.views == k][0], t.evidence[t.views == k][0]) for t in members
+                    if k in t.views]
+            points = np.array([h[0] for h in hits])
+            w = np.array([h[1] for h in hits])
+            pixels.append((points * w[:, None]).sum(axis=0) / w.sum())
+            radius = region_features(images[order[k]], points)["radius_px"]
+            b = boxes_around(points, radius, shape)
+            boxes.append([b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max()])
+        pixels = np.array(pixels)
+        position, residuals = members[0].position, members[0].residuals
+        if len(members) > 1:  # one point for the merged flaw, from the per-view centres
+            start, _ = viewset.triangulate(views, pixels)
+            position, residuals = viewset.refine(views, pixels, start)
+        rms = float(np.sqrt(np.nanmean(residuals ** 2)))
+        flaws.append(Flaw(0, position, [order[k] for k in views], pixels,
+                          np.array(boxes).reshape(-1, 4), rms,
+                          max(t.score for t in members)))
+    flaws.sort(key=lambda f: -f.score)
+    boxes: dict[int, list] = {f: [] for f in order}
+    owner: dict[int, list] = {f: [] for f in order}
+    for number, flaw in enumerate(flaws, start=1):
+        flaw.id = number
+        for f, b in zip(flaw.frames, flaw.boxes, strict=True):
+            boxes[f].append(b)
+            owner[f].append(number)
+    detections = {f: np.array(boxes[f]).reshape(-1, 4) for f in order}
+    flaw_of = {f: np.array(owner[f], dtype=int) for f in order}
+    return flaws, detections, flaw_of

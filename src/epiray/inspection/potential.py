@@ -1,0 +1,217 @@
+"""Potential flaws of one image: casting mask, blob response, evidence, local maxima.
+
+A flaw of an aluminium casting (a pore, a shrinkage cavity) is a little less material on the
+beam, so a small, faint, bright blob. The response is built to see blobs and not edges:
+
+1. ``log`` of the grey value (attenuation is multiplicative, so a void of a given size gives
+   the same log contrast over thin and thick walls), scaled to about 50 units per e-fold;
+2. the Hessian blob measure at scale ``sigma``: ``max(0, -lambda_max) sigma^2`` with
+   ``lambda_max`` the larger Hessian eigenvalue. It is positive only where the image curves
+   down in *every* direction; a straight edge or a ramp (one eigenvalue near zero) gives
+   nothing;
+3. divided by its mean over a ``local_window`` neighbourhood: a flaw must stand out from its
+   surroundings, which damps busy regions (curved edges, texture) where blobs are common;
+4. turned into *evidence*: ``-log10`` of the fraction of the frame's casting pixels whose
+   (tolerance-dilated) response is at least as high. Evidence is comparable between frames
+   and series and is what the tracker accumulates (a random pixel has evidence 0.43 on
+   average; 2 means a one-in-a-hundred response).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .parameters import InspectionParameters
+
+MAX_EVIDENCE = 4.0
+_TAILS = np.linspace(0.0, MAX_EVIDENCE, 81)
+
+
+def casting_mask(image: np.ndarray, params: InspectionParameters | None = None) -> np.ndarray:
+    """The pixels of an X-ray image that show casting material.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W), uint8 or uint16
+    params : InspectionParameters, optional
+        Uses ``dark_fraction``, ``bright_fraction`` and ``mask_erosion_px``.
+
+    Returns
+    -------
+    ndarray of bool, shape (H, W)
+
+    Examples
+    --------
+    >>> img = np.full((50, 50), 100, np.uint8); img[:, :10] = 5; img[:, 40:] = 250
+    >>> m = casting_mask(img)
+    >>> bool(m[25, 25]), bool(m[25, 5]), bool(m[25, 45])
+    (True, False, False)
+    """
+    params = params or InspectionParameters()
+    image = np.asarray(image)
+    low, high = np.percentile(image[::4, ::4], [1.0, 99.5])
+    span = max(float(high - low), 1.0)
+    inside = (image > low + params.dark_fraction * span) & \
+             (image < low + params.bright_fraction * span)
+    inside = inside.astype(np.uint8)
+    # Opening drops isolated pixels of noise; erosion keeps away from material edges.
+    inside = cv2.morphologyEx(inside, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    if params.mask_erosion_px > 0:
+        size = 2 * params.mask_erosion_px + 1
+        inside = cv2.erode(inside, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
+        e = params.mask_erosion_px  # the image border is an edge too
+        inside[:e], inside[-e:], inside[:, :e], inside[:, -e:] = 0, 0, 0, 0
+    return inside.astype(bool)
+
+
+def _log_image(image: np.ndarray) -> np.ndarray:
+    image = np.asarray(image)
+    if image.dtype == np.uint8:
+        lut = (50.0 * np.log1p(np.arange(256, dtype=np.float32))).astype(np.float32)
+        return lut[image]
+    scale = 255.0 / max(float(image.max()), 1.0)  # 16-bit: same units as 8-bit
+    return (50.0 * np.log1p(image.astype(np.float32) * scale)).astype(np.float32)
+
+
+def blob_response(image: np.ndarray, sigma: float = 2.0, *, log_image: np.ndarray | None = None
+                  ) -> np.ndarray:
+    """Hessian blob measure of bright blobs, ``max(0, -lambda_max) sigma^2`` of the log image.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W)
+    sigma : float
+        Gaussian scale, px.
+    log_image : ndarray, optional
+        The image's log already computed (float32), to share it between scales.
+
+    Returns
+    -------
+    ndarray, float32, shape (H, W)
+
+    Examples
+    --------
+    >>> yy, xx = np.mgrid[:41, :41]
+    >>> img = (100 + 20 * np.exp(-((xx - 20) ** 2 + (yy - 20) ** 2) / 8.0)).astype(np.uint8)
+    >>> r = blob_response(img)
+    >>> tuple(int(v) for v in np.unravel_index(np.argmax(r), r.shape))
+    (20, 20)
+    """
+    g = cv2.GaussianBlur(_log_image(image) if log_image is None else log_image, (0, 0), sigma)
+    s2 = float(sigma * sigma)
+    # Scale-normalised second derivatives; OpenCV arithmetic keeps this at a few ms per frame.
+    dxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3, scale=s2)
+    dyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3, scale=s2)
+    dxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3, scale=s2)
+    root = cv2.magnitude(cv2.addWeighted(dxx, 0.5, dyy, -0.5, 0.0), dxy)
+    minus_lam_max = cv2.subtract(cv2.addWeighted(dxx, -0.5, dyy, -0.5, 0.0), root)
+    return cv2.threshold(minus_lam_max, 0.0, 0.0, cv2.THRESH_TOZERO)[1]
+
+
+@dataclass
+class FrameEvidence:
+    """The single-view analysis of one frame, kept for tracking and the report.
+
+    Attributes
+    ----------
+    mask : ndarray of bool, (H, W)
+        Casting pixels.
+    response : ndarray, float32, (H, W)
+        Normalised blob response, 0 outside the mask.
+    dilated : ndarray, float32, (H, W)
+        ``response`` maximised over the ``tolerance_px`` square (what projections sample).
+    levels : ndarray, (Q,)
+        Response levels whose tail probability in this frame is ``10 ** -tails``.
+    peaks : ndarray, (K, 2)
+        Local maxima ``(x, y)`` in the mask, strongest first, px.
+    peak_evidence : ndarray, (K,)
+    """
+
+    mask: np.ndarray
+    response: np.ndarray
+    dilated: np.ndarray
+    levels: np.ndarray
+    peaks: np.ndarray
+    peak_evidence: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.mask.shape
+
+    def evidence(self, values: np.ndarray) -> np.ndarray:
+        """Evidence ``-log10 P(response >= value)`` of response values (any shape)."""
+        return np.interp(values, self.levels, _TAILS[: len(self.levels)])
+
+    def sample(self, points: np.ndarray) -> np.ndarray:
+        """Evidence at pixels ``(N, 2)`` (max over the tolerance square); 0 off the image."""
+        points = np.asarray(points, dtype=np.float64)
+        h, w = self.mask.shape
+        with np.errstate(invalid="ignore"):
+            ok = np.isfinite(points).all(axis=1)
+            ok &= (points[:, 0] > -0.5) & (points[:, 0] < w - 0.5)
+            ok &= (points[:, 1] > -0.5) & (points[:, 1] < h - 0.5)
+        out = np.zeros(len(points))
+        index = np.rint(points[ok]).astype(np.intp)
+        out[ok] = self.evidence(self.dilated[index[:, 1], index[:, 0]])
+        return out
+
+
+def analyse_frame(image: np.ndarray, params: InspectionParameters | None = None
+                  ) -> FrameEvidence:
+    """Mask, response, evidence table and local maxima of one image.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W), uint8 or uint16
+    params : InspectionParameters, optional
+
+    Returns
+    -------
+    FrameEvidence
+        Peaks hold every local maximum with evidence >= ``seed_evidence``, strongest first.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> img = rng.normal(100, 2, (120, 120))
+    >>> img[:, :8], img[:, -8:] = 5, 240  # outside the field; open background
+    >>> yy, xx = np.mgrid[:120, :120]
+    >>> img += 12 * np.exp(-((xx - 60) ** 2 + (yy - 50) ** 2) / 18.0)
+    >>> ev = analyse_frame(np.clip(img, 0, 255).astype(np.uint8))
+    >>> bool(np.abs(ev.peaks[0] - [60, 50]).max() <= 1)
+    True
+    """
+    params = params or InspectionParameters()
+    mask = casting_mask(image, params)
+    window = int(params.local_window_px) | 1
+    response = None
+    log_image = _log_image(image)
+    for sigma in params.sigmas_px:  # the best of a few scales: flaws differ in size
+        raw = blob_response(image, sigma, log_image=log_image)
+        floor = float(raw[mask].mean()) if mask.any() else 1.0
+        normalised = raw / (cv2.blur(raw, (window, window)) + np.float32(0.05 * floor + 1e-6))
+        response = normalised if response is None else np.maximum(response, normalised)
+    response[~mask] = 0.0
+    size = 2 * int(params.tolerance_px) + 1
+    dilated = cv2.dilate(response, np.ones((size, size), np.uint8))
+    samples = dilated[mask]
+    if samples.size < 100:
+        levels = np.array([np.inf])
+    else:
+        # The frame's own distribution, from a sorted subsample of about 40000 pixels.
+        samples = np.sort(samples[:: max(samples.size // 40000, 1)])
+        index = np.rint((1.0 - 10.0 ** -_TAILS[:-1]) * (samples.size - 1)).astype(np.intp)
+        levels = np.maximum.accumulate(np.append(samples[index], samples[-1] + 1e-6))
+    peak_map = (response == cv2.dilate(response, np.ones((7, 7), np.uint8))) & mask
+    peak_map &= response > 0
+    ys, xs = np.nonzero(peak_map)
+    frame = FrameEvidence(mask, response, dilated, levels, np.zeros((0, 2)), np.zeros(0))
+    evidence = frame.evidence(response[ys, xs])
+    keep = evidence >= params.seed_evidence
+    order = np.argsort(-evidence[keep], kind="stable")
+    frame.peaks = np.stack([xs[keep], ys[keep]], axis=1)[order].astype(np.float64)
+    frame.peak_evidence = evidence[keep][order]
+    return frame

@@ -1,0 +1,135 @@
+"""Inspecting a GDXray-layout series from disk: reading frames robustly, the casting volume.
+
+A frame that cannot be read is reported and skipped; frames whose size differs from the
+series' usual size are reported and skipped; the inspection fails with a clear message only
+when fewer than two frames remain.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from ..geometry.volume import Box, Cylinder
+from ..io.gdxray import GDXraySeries, load_gdxray
+from .parameters import C0001_VOLUME, InspectionParameters, volume_from_dict
+from .pipeline import InspectionResult, inspect_sequence
+
+VOLUME_FILE = "casting_volume.json"
+# When nothing is known about the part: a cylinder on the rotation axis large enough for any
+# casting the manipulator of C0001's geometry can hold (the inside test then only rejects
+# points far off the part).
+GENERIC_VOLUME = Cylinder(radius=300.0, z_min=-200.0, z_max=200.0)
+
+
+def series_volume(series: GDXraySeries) -> tuple[Box | Cylinder, str]:
+    """The casting volume of a series and where it comes from.
+
+    Order: ``casting_volume.json`` in the series folder (``{"box": {...}}`` or
+    ``{"cylinder": {...}}``, see :func:`~epiray.inspection.parameters.volume_from_dict`;
+    optionally ``"symmetry_order": n`` for a part that repeats every 360/n degrees),
+    then the documented C0001 volume for a series named C0001, then a generic cylinder.
+
+    Returns
+    -------
+    volume : Box or Cylinder
+    source : str
+        A short description for messages and results.
+    """
+    path = Path(series.path) / VOLUME_FILE
+    if path.is_file():
+        try:
+            return volume_from_dict(json.loads(path.read_text())), str(path)
+        except (ValueError, TypeError, KeyError) as error:
+            raise ValueError(f"{path}: not a casting volume ({error})") from None
+    if series.name.upper() == "C0001":
+        return C0001_VOLUME, "documented C0001 wheel volume"
+    return GENERIC_VOLUME, "generic cylinder (no casting_volume.json)"
+
+
+def read_frames(series: GDXraySeries, frames=None) -> tuple[dict, list]:
+    """Read a series' images, skipping those that cannot be read or differ in size.
+
+    Returns
+    -------
+    images : dict frame -> ndarray
+    skipped : list of (frame, reason)
+    """
+    images, skipped = {}, []
+    for frame in series.frames if frames is None else frames:
+        try:
+            images[frame] = series.image(frame)
+        except (OSError, KeyError) as error:
+            skipped.append((frame, str(error)))
+    if images:
+        shapes = [im.shape for im in images.values()]
+        values, counts = np.unique(np.array(shapes), axis=0, return_counts=True)
+        usual = tuple(int(v) for v in values[np.argmax(counts)])
+        for frame in [f for f, im in images.items() if im.shape != usual]:
+            skipped.append((frame, f"{series.files[frame]}: size {images[frame].shape[1]} x "
+                                   f"{images[frame].shape[0]} differs from the series' "
+                                   f"{usual[1]} x {usual[0]}"))
+            del images[frame]
+    return images, sorted(skipped)
+
+
+def part_symmetry(series: GDXraySeries) -> int:
+    """``symmetry_order`` from the series' casting_volume.json (knowledge of the part), or 0.
+
+    Examples
+    --------
+    >>> # {"cylinder": {...}, "symmetry_order": 5} for a 5-spoke wheel
+    """
+    path = Path(series.path) / VOLUME_FILE
+    if path.is_file():
+        try:
+            return int(json.loads(path.read_text()).get("symmetry_order", 0))
+        except (ValueError, TypeError, AttributeError) as error:
+            raise ValueError(f"{path}: bad symmetry_order ({error})") from None
+    return 0
+
+
+def inspect_series(series, params: InspectionParameters | None = None, *, volume=None,
+                   frames=None) -> tuple[InspectionResult, list, str]:
+    """Inspect a series folder (or loaded series).
+
+    Parameters
+    ----------
+    series : GDXraySeries or path
+    params : InspectionParameters, optional
+    volume : Box or Cylinder, optional
+        Default: :func:`series_volume`.
+    frames : list of int, optional
+        A subset of frames (default: all).
+
+    Returns
+    -------
+    result : InspectionResult
+    skipped : list of (frame, reason)
+    volume_source : str
+
+    Raises
+    ------
+    ValueError
+        When fewer than two frames can be inspected, or a frame has no pose.
+    """
+    if not isinstance(series, GDXraySeries):
+        series = load_gdxray(series)
+    source = "given"
+    if volume is None:
+        volume, source = series_volume(series)
+    images, skipped = read_frames(series, frames)
+    if len(images) < 2:
+        reasons = "; ".join(r for _, r in skipped[:3])
+        raise ValueError(f"{series.path}: fewer than two readable frames of one size "
+                         f"({len(images)} left){': ' + reasons if reasons else ''}")
+    poses = {f: series.pose(f) for f in images}
+    params = params or InspectionParameters()
+    if params.symmetry_order == 0 and part_symmetry(series) > 1:
+        params = replace(params, symmetry_order=part_symmetry(series))
+    result = inspect_sequence(images, poses, series.model, volume, params)
+    result.messages.extend(f"frame {f} skipped: {r}" for f, r in skipped)
+    return result, skipped, source

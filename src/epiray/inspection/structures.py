@@ -1,0 +1,65 @@
+"""Telling flaws from regular structures of the part by its rotational symmetry.
+
+Multiple-view consistency rejects noise, not the part's own features: a pocket corner or a
+small bore is a real 3-D point and tracks as well as a flaw. When the part is known to repeat
+every ``360 / order`` degrees about its axis (the spokes of a wheel), a structure repeats
+with it, a flaw does not. Each accepted track's point is rotated to its symmetric copies, the
+copies are projected into the track's views, and the evidence found there is compared with
+the track's own: a copy that shows at least ``ratio`` of it marks the track as a structure.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from .potential import FrameEvidence
+from .views import ViewSet
+
+
+def symmetric_copies(point: np.ndarray, order: int, centre=(0.0, 0.0)) -> np.ndarray:
+    """The ``order - 1`` copies of a point rotated about the axis through ``centre`` along z.
+
+    Examples
+    --------
+    >>> np.round(symmetric_copies(np.array([10.0, 0.0, 5.0]), 4), 6).tolist()
+    [[0.0, 10.0, 5.0], [-10.0, 0.0, 5.0], [-0.0, -10.0, 5.0]]
+    """
+    angles = 2.0 * np.pi * np.arange(1, int(order)) / int(order)
+    c, s = np.cos(angles), np.sin(angles)
+    dx, dy = point[0] - centre[0], point[1] - centre[1]
+    return np.stack([centre[0] + c * dx - s * dy, centre[1] + s * dx + c * dy,
+                     np.full_like(c, point[2])], axis=1)
+
+
+def copy_evidence_ratio(views: ViewSet, frames: Sequence[FrameEvidence], track, order: int,
+                        floor: float, centre=(0.0, 0.0), min_views: int = 5) -> float:
+    """Largest ratio of a symmetric copy's mean excess evidence to the track's own.
+
+    The copies are projected into every view of the sequence; only views where a copy falls
+    inside the casting mask count (at least ``min_views`` of them, else the copy is ignored).
+
+    Returns
+    -------
+    float
+        0 when no copy is visible often enough.
+    """
+    own = np.maximum(track.evidence - floor, 0.0).mean()
+    if own <= 0:
+        return 0.0
+    copies = symmetric_copies(track.position, order, centre)
+    x = views.project(copies)  # (F, C, 2)
+    best = 0.0
+    for c in range(len(copies)):
+        excess = []
+        for k in range(len(views)):
+            i = k
+            p = x[i, c]
+            h, w = frames[k].shape
+            if np.isfinite(p).all() and 0 <= p[0] < w - 0.5 and 0 <= p[1] < h - 0.5 and \
+                    frames[k].mask[int(round(p[1])), int(round(p[0]))]:
+                excess.append(max(float(frames[k].sample(p[None])[0]) - floor, 0.0))
+        if len(excess) >= min_views:
+            best = max(best, float(np.mean(excess)) / own)
+    return best

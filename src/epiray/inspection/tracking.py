@@ -1,0 +1,393 @@
+"""Tracking by accumulated evidence (track-before-detect), refinement and 3-D verification.
+
+Each 3-D hypothesis is projected into every view within ``window_angle_deg`` of its seed
+view, and the evidence of the frame's response at the projection (see
+:mod:`epiray.inspection.potential`) is accumulated: ``score = sum(max(e - floor, 0))``. A flaw
+seen faintly in fifteen views scores far above a noise blob that happened to be seen in two:
+the decision is taken on the whole trajectory, never on one image. Hypotheses are then taken
+strongest first and refined into tracks:
+
+1. predict the point in each window view, look for the strongest response within
+   ``search_radius_px`` and keep the views where its evidence reaches ``look_evidence`` (this
+   is also the "look again" in views where single-view detection missed the flaw);
+2. triangulate the kept points through the full model, drop views whose residual exceeds
+   twice ``max_rms_px`` and repeat (twice);
+3. accept the track as a flaw when it has ``min_views`` views, an RMS residual of at most
+   ``max_rms_px``, and a 3-D point inside the casting volume;
+4. suppress every weaker hypothesis whose trajectory follows the track's within
+   ``duplicate_px``.
+
+The cost is (hypotheses) x (window views): linear in the number of frames.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .features import fit_blob_centre
+from .matching import Hypotheses
+from .parameters import InspectionParameters
+from .potential import FrameEvidence
+from .structures import copy_evidence_ratio
+from .views import ViewSet
+
+
+@dataclass
+class Track:
+    """A refined track of one hypothesised flaw.
+
+    Attributes
+    ----------
+    position : ndarray, (3,)
+        Triangulated point, casting coordinates, mm.
+    views : ndarray of int, (V,)
+        Indices of the views where it is detected.
+    pixels : ndarray, (V, 2)
+        The detected peak in each of those views, px.
+    evidence : ndarray, (V,)
+    residuals : ndarray, (V,)
+        Reprojection residuals, px.
+    score : float
+        Accumulated evidence over the detected views.
+    accepted : bool
+    reason : str
+        Why it was rejected ("" if accepted).
+    """
+
+    position: np.ndarray
+    views: np.ndarray
+    pixels: np.ndarray
+    evidence: np.ndarray
+    residuals: np.ndarray
+    score: float
+    accepted: bool = False
+    reason: str = ""
+    completeness: float = 0.0
+    features: dict = field(default_factory=dict)
+
+    @property
+    def rms_px(self) -> float:
+        return float(np.sqrt(np.mean(self.residuals ** 2))) if len(self.residuals) else np.nan
+
+
+def view_weights(angles: np.ndarray, unit_deg: float) -> np.ndarray:
+    """The rotation each view stands for, in units of ``unit_deg``, shape (F,).
+
+    Half the angle to the previous view plus half to the next (the whole step at the ends),
+    so that accumulated evidence means the same for 5 and 10 degree sequences.
+
+    Examples
+    --------
+    >>> a = np.abs(np.subtract.outer([0.0, 5.0, 10.0], [0.0, 5.0, 10.0]))
+    >>> view_weights(a, 5.0).tolist()
+    [1.0, 1.0, 1.0]
+    """
+    f = len(angles)
+    if f < 2:
+        return np.ones(f)
+    steps = angles[np.arange(f - 1), np.arange(1, f)]
+    prev = np.concatenate([steps[:1], steps])
+    nxt = np.concatenate([steps, steps[-1:]])
+    return (prev + nxt) / (2.0 * unit_deg)
+
+
+def score_hypotheses(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hypotheses,
+                     angles: np.ndarray, params: InspectionParameters) -> np.ndarray:
+    """Accumulated evidence of every hypothesis over its window of views, shape (P,).
+
+    Each view's excess evidence ``max(e - evidence_floor, 0)`` at the projection is weighted
+    by :func:`view_weights`; only views within ``window_angle_deg`` of the hypothesis' seed
+    view count.
+    """
+    score = np.zeros(len(hypotheses))
+    if len(hypotheses) == 0:
+        return score
+    weights = view_weights(angles, params.score_unit_deg)
+    inside = angles[hypotheses.views[:, 0]] <= params.window_angle_deg  # (P, F)
+    for k in range(len(views)):
+        rows = np.nonzero(inside[:, k])[0]
+        if rows.size:
+            e = frames[k].sample(views.project(hypotheses.points[rows], [k])[0])
+            score[rows] += weights[k] * np.maximum(e - params.evidence_floor, 0.0)
+    return score
+
+
+def _search_peak(frame: FrameEvidence, centre: np.ndarray, radius: float):
+    """Strongest response within ``radius`` of ``centre``: (pixel (2,), evidence) or None."""
+    h, w = frame.shape
+    if not np.isfinite(centre).all():
+        return None
+    r = int(np.ceil(radius))
+    cx, cy = int(round(centre[0])), int(round(centre[1]))
+    x0, x1, y0, y1 = max(cx - r, 0), min(cx + r + 1, w), max(cy - r, 0), min(cy + r + 1, h)
+    if x0 >= x1 or y0 >= y1:
+        return None
+    patch = frame.response[y0:y1, x0:x1]
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    patch = np.where((xx - centre[0]) ** 2 + (yy - centre[1]) ** 2 <= radius ** 2, patch, -1.0)
+    i = int(np.argmax(patch))
+    if patch.flat[i] <= 0:
+        return None
+    # Sub-pixel: centroid of the response over the 3x3 around the maximum (steady on the
+    # broad, noisy peaks of real flaws; see _precise_centre for the final estimate).
+    py, px = np.unravel_index(i, patch.shape)
+    ys, xs = slice(max(py - 1, 0), py + 2), slice(max(px - 1, 0), px + 2)
+    wgt = np.clip(patch[ys, xs], 0, None)
+    pix = np.array([(xx[ys, xs] * wgt).sum(), (yy[ys, xs] * wgt).sum()]) / wgt.sum()
+    return pix, float(frame.evidence(patch.flat[i]))
+
+
+def _precise_centre(frame: FrameEvidence, pixel: np.ndarray) -> np.ndarray:
+    """Centroid of the response above half its maximum over the 5x5 around ``pixel``:
+    unbiased for a symmetric blob on a sloping background (the 3x3 centroid is pulled
+    towards the slope), used for the final 3-D position."""
+    h, w = frame.shape
+    gx, gy = int(round(pixel[0])), int(round(pixel[1]))
+    ys, xs = slice(max(gy - 2, 0), min(gy + 3, h)), slice(max(gx - 2, 0), min(gx + 3, w))
+    window = frame.response[ys, xs]
+    if window.size == 0:
+        return np.asarray(pixel, dtype=np.float64)
+    weight = np.clip(window - 0.5 * window.max(), 0.0, None)
+    if weight.sum() <= 0:
+        return np.asarray(pixel, dtype=np.float64)
+    wy, wx = np.mgrid[ys, xs]
+    return np.array([(wx * weight).sum(), (wy * weight).sum()]) / weight.sum()
+
+
+def _look(views: ViewSet, frames, position, window, radius, params):
+    """Peaks near the predicted point in the window views with enough evidence."""
+    predicted = views.project(position[None], window)[:, 0]
+    found = [(k, _search_peak(frames[k], p, radius))
+             for k, p in zip(window, predicted, strict=True)]
+    found = [(k, hit) for k, hit in found if hit and hit[1] >= params.look_evidence]
+    return (np.array([k for k, _ in found], dtype=int),
+            np.array([hit[0] for _, hit in found]).reshape(-1, 2),
+            np.array([hit[1] for _, hit in found]))
+
+
+def _trim_tails(seen: np.ndarray, min_run: int = 3) -> np.ndarray:
+    """Mask dropping short runs (< ``min_run`` views) cut off by a gap at either end of a
+    track: a sighting beyond a gap that its neighbours do not confirm. Gaps inside the
+    track are kept.
+
+    Examples
+    --------
+    >>> _trim_tails(np.array([1, 2, 3, 4, 6, 7, 9])).tolist()
+    [True, True, True, True, False, False, False]
+    """
+    order = np.argsort(seen)
+    runs = np.split(order, np.nonzero(np.diff(seen[order]) > 1)[0] + 1)
+    while len(runs) > 1 and len(runs[0]) < min_run:
+        runs = runs[1:]
+    while len(runs) > 1 and len(runs[-1]) < min_run:
+        runs = runs[:-1]
+    keep = np.zeros(len(seen), bool)
+    keep[np.concatenate(runs)] = True
+    return keep
+
+
+def refine_track(views: ViewSet, frames: Sequence[FrameEvidence], point: np.ndarray,
+                 seed_view: int, angles: np.ndarray, volume,
+                 params: InspectionParameters) -> Track:
+    """Refine one hypothesis into a :class:`Track` and decide whether it is a flaw.
+
+    Parameters
+    ----------
+    views : ViewSet
+        The sequence's views (F).
+    frames : sequence of FrameEvidence, length F
+    point : ndarray, (3,)
+        Hypothesised point, mm.
+    seed_view : int
+    angles : ndarray, (F, F)
+        Rotation angles between views, degrees.
+    volume : Box or Cylinder
+    params : InspectionParameters
+
+    Returns
+    -------
+    Track
+        With ``accepted`` and, if rejected, the ``reason``.
+    """
+    position = np.asarray(point, dtype=np.float64)
+    window = np.nonzero(angles[seed_view] <= params.window_angle_deg)[0]
+    seen = np.zeros(0, int)
+    pixels, evidence, residuals = np.zeros((0, 2)), np.zeros(0), np.zeros(0)
+    for iteration in range(3):
+        radius = params.search_radius_px * (1.0 if iteration == 0 else 0.75)
+        seen, pixels, evidence = _look(views, frames, position, window, radius, params)
+        if len(seen) < 2:
+            return Track(position, seen, pixels, evidence, residuals, 0.0, False,
+                         "too few views")
+        for _ in range(2):  # drop outlying views and re-triangulate
+            estimate, residuals = views.triangulate(seen, pixels)
+            keep = residuals <= 2.0 * params.max_rms_px
+            if keep.all() or keep.sum() < 2:
+                break
+            seen, pixels, evidence = seen[keep], pixels[keep], evidence[keep]
+        if not np.isfinite(estimate).all():
+            return Track(position, seen, pixels, evidence, residuals, 0.0, False, "no point")
+        position = estimate
+        # Let the window follow the track: views near any detected view.
+        window = np.nonzero((angles[seen] <= params.window_angle_deg).any(axis=0))[0]
+    keep = _trim_tails(seen)
+    seen, pixels, evidence, residuals = seen[keep], pixels[keep], evidence[keep], residuals[keep]
+    weights = view_weights(angles, params.score_unit_deg)
+    score = float((weights[seen] * np.maximum(evidence - params.evidence_floor, 0.0)).sum())
+    track = Track(position, seen, pixels, evidence, residuals, score)
+    track.completeness = completeness(views, frames, track)
+    if len(seen) < params.min_views:
+        track.reason = f"seen in {len(seen)} views (< {params.min_views})"
+    elif track.rms_px > params.max_rms_px:
+        track.reason = f"residual {track.rms_px:.2f} px (> {params.max_rms_px})"
+    elif not volume.contains(position[None], margin=params.volume_margin_mm)[0]:
+        track.reason = "outside the casting volume"
+    elif track.completeness < params.min_completeness:
+        track.reason = (f"seen in {track.completeness:.0%} of the views it crosses "
+                        f"(< {params.min_completeness:.0%})")
+    elif score < params.min_score:
+        track.reason = f"score {score:.1f} (< {params.min_score})"
+    else:
+        track.accepted = True
+    return track
+
+
+def completeness(views: ViewSet, frames: Sequence[FrameEvidence], track: Track) -> float:
+    """Fraction of the views between a track's first and last detection, among those where
+    its point projects into the casting mask, in which it is detected.
+
+    Real flaws are seen in (nearly) every such view; a coincidental alignment of noise or
+    structure is patchy.
+    """
+    span = np.arange(int(track.views.min()), int(track.views.max()) + 1)
+    x = np.rint(views.project(track.position[None], span)[:, 0])
+    visible = 0
+    for k, p in zip(span, x, strict=True):
+        h, w = frames[k].shape
+        if np.isfinite(p).all() and 0 <= p[0] < w and 0 <= p[1] < h:
+            visible += bool(frames[k].mask[int(p[1]), int(p[0])])
+    return float(min(len(track.views) / max(visible, 1), 1.0))
+
+
+def trajectory_distance(views: ViewSet, track: Track, points: np.ndarray) -> np.ndarray:
+    """Median distance (px) between a track's detections and the projections of points.
+
+    Parameters
+    ----------
+    views : ViewSet
+    track : Track
+    points : ndarray, (N, 3)
+
+    Returns
+    -------
+    ndarray, (N,)
+        ``inf`` for points seen in none of the track's views.
+    """
+    x = views.project(points, track.views)  # (V, N, 2)
+    dist = np.linalg.norm(x - track.pixels[:, None, :], axis=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns
+        out = np.nanmedian(dist, axis=0)
+    return np.where(np.isfinite(out), out, np.inf)
+
+
+def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hypotheses,
+                scores: np.ndarray, angles: np.ndarray, volume,
+                params: InspectionParameters, images: Sequence[np.ndarray] | None = None
+                ) -> list[Track]:
+    """Greedy refinement of the hypotheses, strongest first, with duplicate suppression.
+
+    Accepted tracks get final sub-pixel centres (a Gaussian-on-a-plane fit to the image when
+    ``images``, aligned with ``views``, are given) and a triangulation minimising the pixel
+    reprojection error through the full model.
+
+    Returns
+    -------
+    list of Track
+        Every refined track (accepted or not), in the order they were refined.
+    """
+    alive = np.nonzero(scores >= params.candidate_fraction * params.min_score)[0]
+    alive = alive[np.argsort(-scores[alive], kind="stable")]
+    tracks: list[Track] = []
+    while alive.size:
+        best = alive[0]
+        track = refine_track(views, frames, hypotheses.points[best],
+                             int(hypotheses.views[best, 0]), angles, volume, params)
+        tracks.append(track)
+        alive = alive[1:]
+        if len(track.views) >= 2 and alive.size:
+            near = trajectory_distance(views, track, hypotheses.points[alive])
+            alive = alive[near > params.duplicate_px]
+    if params.symmetry_order > 1:  # regular structures of a symmetric part
+        for track in tracks:
+            if track.accepted:
+                ratio = copy_evidence_ratio(views, frames, track, params.symmetry_order,
+                                            params.evidence_floor)
+                if ratio >= params.symmetry_ratio:
+                    track.accepted = False
+                    track.reason = (f"repeats every {360 / params.symmetry_order:.0f} deg "
+                                    f"(copy evidence {ratio:.0%}): a structure of the part")
+    for track in tracks:  # final sub-pixel centres and non-linear triangulation
+        if track.accepted:
+            track.pixels = np.array([_precise_centre(frames[k], x)
+                                     for k, x in zip(track.views, track.pixels, strict=True)])
+            if images is not None:
+                track.pixels = np.array([fit_blob_centre(images[k], x, params.fit_sigma_px)
+                                         for k, x in zip(track.views, track.pixels,
+                                                         strict=True)])
+            start, _ = views.triangulate(track.views, track.pixels)
+            track.position, track.residuals = views.refine(track.views, track.pixels, start)
+    return tracks
+
+
+def merge_tracks(tracks: Sequence[Track], merge_px: float) -> list[list[int]]:
+    """Group accepted tracks that follow the same flaw.
+
+    A large flaw can hold several response maxima, and depth is weakly determined when the
+    rotation axis is nearly parallel to the beam, so one flaw may yield several tracks at
+    different 3-D points with almost the same images. Two tracks are the same flaw when their
+    detections in the views they share are at most ``merge_px`` apart (median) in at least
+    two views.
+
+    Parameters
+    ----------
+    tracks : sequence of Track
+    merge_px : float
+
+    Returns
+    -------
+    list of list of int
+        Groups of indices into ``tracks`` (each group sorted, strongest track first when the
+        tracks are given strongest first).
+
+    Examples
+    --------
+    >>> merge_tracks([], 10.0)
+    []
+    """
+    n = len(tracks)
+    parent = list(range(n))
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i in range(n):
+        for j in range(i + 1, n):
+            common, ia, ib = np.intersect1d(tracks[i].views, tracks[j].views,
+                                            return_indices=True)
+            if len(common) < 2:
+                continue
+            dist = np.hypot(*(tracks[i].pixels[ia] - tracks[j].pixels[ib]).T)
+            if np.median(dist) <= merge_px:
+                parent[root(j)] = root(i)
+    groups: dict[int, list[int]] = {}
+    for i in range(n):
+        groups.setdefault(root(i), []).append(i)
+    return sorted(groups.values(), key=lambda g: g[0])

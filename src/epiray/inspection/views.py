@@ -1,0 +1,139 @@
+"""Fast projection and triangulation over the views of one sequence.
+
+Tracking projects a handful of points into tens of views many times; calling
+``model.project`` view by view costs more in Python overhead than in arithmetic. A
+:class:`ViewSet` precomputes every view's ideal-plane projection matrix once and then
+projects N points into V views with one matrix product and one call of the model's 2-D map.
+It uses only the public :class:`~epiray.geometry.model.ProjectionModel` interface, so it
+works for every imaging model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..geometry.model import ProjectionModel
+from ..geometry.pose import Pose
+from ..geometry.triangulation import triangulate_linear
+
+
+class ViewSet:
+    """The views of a sequence under one imaging model.
+
+    Parameters
+    ----------
+    model : ProjectionModel
+    poses : sequence of Pose, length F
+
+    Examples
+    --------
+    >>> from epiray import HyperbolicModel
+    >>> model = HyperbolicModel.c0001()
+    >>> poses = [Pose.from_manipulator(1.27, 88, 510, 0.032, 0, w) for w in (0.0, 0.1)]
+    >>> views = ViewSet(model, poses)
+    >>> p = np.array([[-40.0, 10.0, -15.0]])
+    >>> bool(np.allclose(views.project(p)[1], model.project(p, poses[1])))
+    True
+    """
+
+    def __init__(self, model: ProjectionModel, poses: Sequence[Pose]):
+        self.model = model
+        self.poses = list(poses)
+        self.matrices = np.stack([model.ideal_projection_matrix(p) for p in self.poses])
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+    def project(self, points: np.ndarray, views=None) -> np.ndarray:
+        """Pixels of points in views, shape (V, N, 2); NaN where a point has no image.
+
+        Parameters
+        ----------
+        points : ndarray, (N, 3)
+            Casting coordinates, mm.
+        views : array_like of int, optional
+            View indices (default: all).
+        """
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        mats = self.matrices if views is None else self.matrices[np.asarray(views, int)]
+        h = np.einsum("vij,nj->vni", mats[:, :, :3], points) + mats[:, None, :, 3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ideal = h[..., :2] / h[..., 2:3]
+        ideal[h[..., 2] <= 0] = np.nan
+        flat = ideal.reshape(-1, 2)
+        ok = np.isfinite(flat).all(axis=1)
+        ok[ok] = self.model.ideal_domain(flat[ok])
+        pixels = np.full_like(flat, np.nan)
+        if ok.any():
+            pixels[ok] = self.model.ideal_to_pixels(flat[ok])
+        return pixels.reshape(ideal.shape)
+
+    def triangulate(self, views: np.ndarray, pixels: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """Linear triangulation in the ideal plane, with pixel residuals.
+
+        Parameters
+        ----------
+        views : ndarray of int, (V,)
+        pixels : ndarray, (V, 2) or (V, N, 2)
+            NaN where a view does not see a point.
+
+        Returns
+        -------
+        points : ndarray, (3,) or (N, 3), mm
+        residuals : ndarray, (V,) or (N, V), px
+        """
+        pixels = np.asarray(pixels, dtype=np.float64)
+        single = pixels.ndim == 2
+        x = pixels[:, None, :] if single else pixels
+        v, n = x.shape[:2]
+        flat = x.reshape(-1, 2)
+        seen = np.isfinite(flat).all(axis=1)
+        ideal = np.full_like(flat, np.nan)
+        ideal[seen] = self.model.pixels_to_ideal(flat[seen])
+        points = triangulate_linear(self.matrices[np.asarray(views, int)], ideal.reshape(v, n, 2))
+        residuals = np.linalg.norm(self.project(points, views) - x, axis=2).T  # (N, V)
+        if single:
+            return points[0], residuals[0]
+        return points, residuals
+
+    def refine(self, views: np.ndarray, pixels: np.ndarray, start: np.ndarray,
+               iterations: int = 6) -> tuple[np.ndarray, np.ndarray]:
+        """Minimise the pixel reprojection error of one point through the full model.
+
+        Gauss-Newton from ``start`` with a central-difference Jacobian (all evaluations in
+        one projection call per iteration).
+
+        Parameters
+        ----------
+        views : ndarray of int, (V,)
+        pixels : ndarray, (V, 2)
+        start : ndarray, (3,)
+            Initial point, mm (e.g. from :meth:`triangulate`).
+        iterations : int
+
+        Returns
+        -------
+        point : ndarray, (3,), mm
+        residuals : ndarray, (V,), px
+        """
+        views = np.asarray(views, int)
+        target = np.asarray(pixels, dtype=np.float64)
+        point = np.asarray(start, dtype=np.float64).copy()
+        step = 1e-3  # mm
+        probes = np.concatenate([np.zeros((1, 3)), step * np.eye(3), -step * np.eye(3)])
+        for _ in range(iterations):
+            x = self.project(point + probes, views)  # (V, 7, 2)
+            r = (x[:, 0] - target).reshape(-1)
+            jac = ((x[:, 1:4] - x[:, 4:7]) / (2 * step)).transpose(0, 2, 1).reshape(-1, 3)
+            ok = np.isfinite(r) & np.isfinite(jac).all(axis=1)
+            if ok.sum() < 3:
+                break
+            delta = np.linalg.lstsq(jac[ok], -r[ok], rcond=None)[0]
+            point += delta
+            if np.abs(delta).max() < 1e-6:
+                break
+        residuals = np.linalg.norm(self.project(point[None], views)[:, 0] - target, axis=1)
+        return point, residuals

@@ -1,0 +1,161 @@
+"""results.json: the flaws and detections of an inspection.
+
+Format::
+
+    {"series": "...", "mode": "tracked" | "single-view", "frames": [1, 2, ...],
+     "flaws": [{"id": 1, "position_mm": [X, Y, Z], "frames": [7, 8, ...],
+                "reprojection_rms_px": 1.1, "score": 31.0}, ...],
+     "detections": [{"frame": 7, "box": [x1, y1, x2, y2], "flaw": 1}, ...],
+     "skipped_frames": [{"frame": 5, "reason": "..."}],
+     "parameters": {...}}
+
+Boxes are in epiray's 0-based pixel coordinates (x = column). ``flaw`` is the id of the flaw
+a tracked detection belongs to, ``null`` for single-view potential flaws. ``flaws`` is empty
+in single-view mode.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+MODES = ("tracked", "single-view")
+
+
+def _finite(value: float) -> float | None:
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def results_to_dict(result, *, mode: str = "tracked", series: str = "",
+                    skipped: list | None = None, parameters: dict | None = None) -> dict:
+    """The JSON document of an :class:`~epiray.inspection.pipeline.InspectionResult`.
+
+    Parameters
+    ----------
+    result : InspectionResult
+    mode : {"tracked", "single-view"}
+        Tracked flaws and their detections, or the potential flaws before tracking.
+    series : str
+        Name or path of the series, recorded as is.
+    skipped : list of (frame, reason), optional
+    parameters : dict, optional
+
+    Returns
+    -------
+    dict
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    flaws, detections = [], []
+    if mode == "tracked":
+        for flaw in result.flaws:
+            flaws.append({"id": int(flaw.id),
+                          "position_mm": [round(float(v), 4) for v in flaw.position_mm],
+                          "frames": [int(f) for f in flaw.frames],
+                          "reprojection_rms_px": _finite(round(flaw.reprojection_rms_px, 4)),
+                          "score": round(float(flaw.score), 4)})
+        for frame in result.frames:
+            for box, owner in zip(result.detections[frame], result.detection_flaw[frame],
+                                  strict=True):
+                detections.append({"frame": int(frame),
+                                   "box": [round(float(v), 2) for v in box],
+                                   "flaw": int(owner)})
+    else:
+        for frame in result.frames:
+            for box in result.single_view[frame]:
+                detections.append({"frame": int(frame),
+                                   "box": [round(float(v), 2) for v in box], "flaw": None})
+    return {"series": str(series), "mode": mode, "frames": [int(f) for f in result.frames],
+            "flaws": flaws, "detections": detections,
+            "skipped_frames": [{"frame": int(f), "reason": str(r)} for f, r in (skipped or [])],
+            "parameters": parameters or {}}
+
+
+def write_results(path, document: dict) -> None:
+    """Write a results document atomically (temporary file + rename).
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "results.json"
+    >>> write_results(p, {"flaws": [], "detections": [{"frame": 1, "box": [0, 0, 9, 9],
+    ...                                                 "flaw": None}]})
+    >>> read_results(p)["detections"][0]["box"]
+    [0.0, 0.0, 9.0, 9.0]
+    """
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    if not directory.is_dir():
+        raise OSError(f"{path}: the folder {directory} does not exist")
+    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as handle:
+            json.dump(document, handle, indent=1)
+            handle.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def read_results(path) -> dict:
+    """Read and check a results.json.
+
+    Returns
+    -------
+    dict
+        With ``flaws`` and ``detections`` checked (boxes as 4 floats, frames as int).
+
+    Raises
+    ------
+    ValueError
+        Naming the file and the entry that is malformed.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise OSError(f"{path}: file not found")
+    try:
+        document = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path}: not valid JSON ({error})") from None
+    if not isinstance(document, dict) or "detections" not in document:
+        raise ValueError(f"{path}: expected an object with 'flaws' and 'detections'")
+    document.setdefault("flaws", [])
+    for k, det in enumerate(document["detections"]):
+        try:
+            det["frame"] = int(det["frame"])
+            det["box"] = [float(v) for v in det["box"]]
+            if len(det["box"]) != 4:
+                raise ValueError("box needs 4 values")
+            det.setdefault("flaw", None)
+        except (KeyError, TypeError, ValueError) as error:
+            raise ValueError(f"{path}: detection {k} is malformed ({error})") from None
+    for k, flaw in enumerate(document["flaws"]):
+        try:
+            flaw["id"] = int(flaw["id"])
+            flaw["position_mm"] = [float(v) for v in flaw["position_mm"]]
+            flaw["frames"] = [int(v) for v in flaw.get("frames", [])]
+        except (KeyError, TypeError, ValueError) as error:
+            raise ValueError(f"{path}: flaw {k} is malformed ({error})") from None
+    return document
+
+
+def detections_by_frame(document: dict) -> dict[int, np.ndarray]:
+    """Boxes ``{frame: (K, 4)}`` of a results document.
+
+    Examples
+    --------
+    >>> d = {"detections": [{"frame": 2, "box": [0, 0, 5, 5], "flaw": 1}]}
+    >>> detections_by_frame(d)[2].shape
+    (1, 4)
+    """
+    boxes: dict[int, list] = {}
+    for det in document["detections"]:
+        boxes.setdefault(int(det["frame"]), []).append(det["box"])
+    return {f: np.asarray(b, dtype=np.float64).reshape(-1, 4) for f, b in boxes.items()}

@@ -1,0 +1,59 @@
+"""The inspection on the real C0001 frames (skipped without the data): global parameters."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from epiray.inspection import C0001_VOLUME, evaluate_boxes, inspect_series
+from epiray.inspection.ground_truth import link_ground_truth
+
+
+@pytest.fixture(scope="module")
+def c0001_result(c0001):
+    result, skipped, source = inspect_series(c0001)
+    assert not skipped and "C0001" in source
+    return result
+
+
+def test_box_level_targets_after_tracking(c0001, c0001_result):
+    truth = {f: c0001.ground_truth(f) for f in c0001.frames}
+    tracked = evaluate_boxes(c0001_result.detections, truth)
+    single = evaluate_boxes(c0001_result.single_view, truth)
+    # Measured 0.980 / 0.960 (single view: 0.879 / 0.130).
+    assert tracked.recall >= 0.95 and tracked.precision >= 0.95
+    assert single.precision < 0.2  # what tracking removes
+
+
+def test_every_physical_flaw_is_found_once(c0001, c0001_result):
+    physical = link_ground_truth(c0001)
+    assert len(physical) == 6
+    found = np.array([f.position_mm for f in c0001_result.flaws])
+    assert len(found) == len(physical)
+    for flaw in physical:
+        # one of the found points follows this flaw's boxes (hand drawn, up to 38 px wide)
+        gaps = [np.nanmedian(np.hypot(*(_projections(c0001, p, flaw.frames) - flaw.centres).T))
+                for p in found]
+        assert min(gaps) < 8.0
+
+
+def _projections(series, point, frames):
+    return np.array([series.model.project(point[None], series.pose(f), on_invalid="nan")[0]
+                     for f in frames])
+
+
+def test_flaws_lie_inside_the_documented_volume(c0001_result):
+    p = np.array([f.position_mm for f in c0001_result.flaws])
+    assert C0001_VOLUME.contains(p).all()
+    # the published test-vector flaw (-48.1, -0.9, -20) is among them, to a few mm
+    assert np.min(np.linalg.norm(p - [-48.1, -0.9, -20.0], axis=1)) < 3.0
+
+
+def test_holdout_halves(c0001):
+    # Same parameters on the odd and on the even frames (10 degree steps).
+    for frames in ([f for f in c0001.frames if f % 2], [f for f in c0001.frames if not f % 2]):
+        result, _, _ = inspect_series(c0001, frames=frames)
+        truth = {f: c0001.ground_truth(f) for f in frames}
+        s = evaluate_boxes(result.detections, truth, frames)
+        # Measured: odd 1.000 / 0.980, even 0.918 / 0.849.
+        assert s.recall >= 0.9 and s.precision >= 0.8

@@ -1,0 +1,129 @@
+"""``epiray inspect`` / ``epiray evaluate`` and results.json on a small synthetic series."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import epiray.cli.inspect  # noqa: F401  (registers the commands until commands.py does)
+from cli_helpers import run_cli
+from epiray.io.gdxray import (
+    write_ground_truth,
+    write_hyperbolic_model,
+    write_manipulator_positions,
+)
+from epiray.io.images import write_image
+from epiray.io.results import detections_by_frame, read_results, write_results
+from inspection_synth import synthetic_sequence
+
+
+def _write_series(folder, n_frames=8):
+    images, poses, model, truth = synthetic_sequence(n_frames=n_frames, seed=11)
+    folder.mkdir()
+    for frame, image in images.items():
+        write_image(folder / f"T0001_{frame:04d}.png", image)
+    write_hyperbolic_model(folder / "HyperbolicModel.txt", model)
+    write_manipulator_positions(folder / "ManipulatorPosition.txt",
+                                [poses[f] for f in sorted(poses)])
+    write_ground_truth(folder / "ground_truth.txt", truth)
+    (folder / "casting_volume.json").write_text(
+        json.dumps({"cylinder": {"radius": 230.0, "z_min": -90.0, "z_max": 50.0}}))
+    return folder
+
+
+@pytest.fixture(scope="module")
+def series_dir(tmp_path_factory):
+    return _write_series(tmp_path_factory.mktemp("inspect") / "T0001")
+
+
+def test_inspect_then_evaluate(series_dir, tmp_path, capsys):
+    out = tmp_path / "results.json"
+    report = tmp_path / "report.html"
+    code, stdout, stderr = run_cli(["inspect", series_dir, "-o", out, "--report", report],
+                                   capsys)
+    assert code == 0, stderr
+    assert "frames/s" in stdout
+    doc = read_results(out)
+    assert doc["mode"] == "tracked" and len(doc["flaws"]) == 3
+    flaw = doc["flaws"][0]
+    assert set(flaw) >= {"id", "position_mm", "frames", "reprojection_rms_px", "score"}
+    assert all(set(d) == {"frame", "box", "flaw"} for d in doc["detections"])
+    assert {d["flaw"] for d in doc["detections"]} == {1, 2, 3}
+    assert "<img" in report.read_text()
+    code, stdout, stderr = run_cli(["evaluate", out, series_dir], capsys)
+    assert code == 0, stderr
+    lines = [line for line in stdout.splitlines() if "│ boxes" in line]
+    assert len(lines) == 2  # single view and tracked
+    assert lines[1].count("1.000") == 2  # tracked recall and precision on this easy series
+    assert "physical flaws" in stdout
+
+
+def test_single_view_mode(series_dir, tmp_path, capsys):
+    out = tmp_path / "single.json"
+    code, _, stderr = run_cli(["inspect", series_dir, "-o", out, "--single-view"], capsys)
+    assert code == 0, stderr
+    doc = read_results(out)
+    assert doc["mode"] == "single-view" and doc["flaws"] == []
+    assert doc["detections"] and all(d["flaw"] is None for d in doc["detections"])
+
+
+def test_unreadable_and_odd_sized_frames_are_skipped(tmp_path, capsys):
+    folder = _write_series(tmp_path / "T0001")
+    (folder / "T0001_0003.png").write_bytes(b"not a png at all")
+    write_image(folder / "T0001_0005.png", np.zeros((100, 120), np.uint8))
+    out = tmp_path / "results.json"
+    code, _, stderr = run_cli(["inspect", folder, "-o", out], capsys)
+    assert code == 0, stderr
+    assert "frame 3 skipped" in stderr and "T0001_0003.png" in stderr
+    assert "frame 5 skipped" in stderr and "120 x 100" in stderr
+    doc = read_results(out)
+    assert 3 not in doc["frames"] and 5 not in doc["frames"]
+    assert {s["frame"] for s in doc["skipped_frames"]} == {3, 5}
+    assert len(doc["flaws"]) == 3  # the rest of the sequence still finds them
+
+
+def test_missing_poses_give_a_clear_error(tmp_path, capsys):
+    folder = _write_series(tmp_path / "T0001")
+    rows = (folder / "ManipulatorPosition.txt").read_text().splitlines()
+    (folder / "ManipulatorPosition.txt").write_text("\n".join(rows[:5]) + "\n")
+    out = tmp_path / "results.json"
+    code, _, stderr = run_cli(["inspect", folder, "-o", out], capsys)
+    assert code == 2
+    assert "ManipulatorPosition.txt" in stderr and "frame" in stderr
+    assert not out.exists()  # nothing partial
+
+
+def test_too_few_frames_is_an_error(tmp_path, capsys):
+    folder = _write_series(tmp_path / "T0001", n_frames=2)
+    (folder / "T0001_0002.png").write_bytes(b"broken")
+    code, _, stderr = run_cli(["inspect", folder, "-o", tmp_path / "r.json"], capsys)
+    assert code == 2 and "fewer than two readable frames" in stderr
+
+
+def test_frames_option_and_bad_volume(series_dir, tmp_path, capsys):
+    out = tmp_path / "odd.json"
+    code, _, stderr = run_cli(["inspect", series_dir, "-o", out, "--frames", "odd"], capsys)
+    assert code == 0, stderr
+    assert read_results(out)["frames"] == [1, 3, 5, 7]
+    code, _, stderr = run_cli(["inspect", series_dir, "-o", out, "--volume", "box:1,2"],
+                              capsys)
+    assert code != 0 and "box" in stderr
+
+
+def test_results_round_trip_and_errors(tmp_path):
+    doc = {"flaws": [{"id": 1, "position_mm": [1, 2, 3], "frames": [1, 2]}],
+           "detections": [{"frame": 1, "box": [0, 0, 5, 5], "flaw": 1},
+                          {"frame": 2, "box": [1, 1, 6, 6], "flaw": 1}]}
+    path = tmp_path / "r.json"
+    write_results(path, doc)
+    back = read_results(path)
+    assert back["flaws"][0]["position_mm"] == [1.0, 2.0, 3.0]
+    assert detections_by_frame(back)[2].tolist() == [[1.0, 1.0, 6.0, 6.0]]
+    path.write_text('{"flaws": [], "detections": [{"frame": 1, "box": [0, 0, 5]}]}')
+    with pytest.raises(ValueError, match="detection 0"):
+        read_results(path)
+    path.write_text("{not json")
+    with pytest.raises(ValueError, match="not valid JSON"):
+        read_results(path)

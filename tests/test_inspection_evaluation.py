@@ -1,0 +1,77 @@
+"""Box- and flaw-level evaluation: the matching rule and the counts, on hand-made cases."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from epiray.inspection.evaluation import (
+    box_matches,
+    evaluate_boxes,
+    evaluate_flaws,
+)
+
+
+def test_iou_and_centre_rules():
+    truth = np.array([[10.0, 10.0, 30.0, 30.0]])
+    # IoU 1: same box; IoU 0.36 (12x12 inside 20x20 ... offset): overlap rule
+    assert box_matches([[10, 10, 30, 30]], truth)[0, 0]
+    # centre of the detection inside the truth although IoU is tiny
+    assert box_matches([[19, 19, 21, 21]], truth)[0, 0]
+    # centre of the truth (20, 20) inside a large detection
+    assert box_matches([[0, 0, 100, 100]], truth)[0, 0]
+    # disjoint
+    assert not box_matches([[40, 40, 50, 50]], truth)[0, 0]
+    # IoU exactly computable: boxes [0,0,10,10] and [5,0,15,10]: 50 / 150 = 0.333 >= 0.3,
+    # neither centre inside the other (5, 5) vs (10, 5): (10, 5) is inside [0, 10] -> match
+    # anyway; shift so that only IoU decides: [0,0,10,10] vs [6,0,16,10]: IoU 40/160 = 0.25
+    assert not box_matches([[0, 0, 10, 10]], [[6.0, 0.0, 16.0, 10.0]], iou_min=0.3)[0, 0]
+    assert box_matches([[0, 0, 10, 10]], [[6.0, 0.0, 16.0, 10.0]], iou_min=0.25)[0, 0]
+
+
+def test_counts_recall_precision():
+    detections = {1: np.array([[0, 0, 10, 10], [100, 100, 110, 110]]),
+                  2: np.array([[50, 50, 60, 60]])}
+    truth = {1: np.array([[2, 2, 12, 12]]), 2: np.array([[52, 52, 62, 62]]),
+             3: np.array([[0, 0, 5, 5]])}
+    s = evaluate_boxes(detections, truth)
+    assert (s.truth, s.found, s.detections, s.correct) == (3, 2, 3, 2)
+    assert s.recall == 2 / 3 and s.precision == 2 / 3
+    # restricted to frame 1 only
+    s1 = evaluate_boxes(detections, truth, frames=[1])
+    assert (s1.truth, s1.found, s1.detections, s1.correct) == (1, 1, 2, 1)
+
+
+def test_empty_cases_are_nan_not_errors():
+    s = evaluate_boxes({}, {})
+    assert np.isnan(s.recall) and np.isnan(s.precision)
+    f = evaluate_flaws(np.zeros((0, 3)), [[0, 0, 0]])
+    assert f.found == 0 and f.recall == 0.0 and np.isnan(f.precision)
+
+
+def test_flaw_level_distances():
+    s = evaluate_flaws([[0, 0, 0.4], [30, 0, 0], [31, 0, 0]], [[0, 0, 0], [30, 2, 0]],
+                       max_distance_mm=3.0)
+    assert (s.truth, s.found, s.flaws, s.correct) == (2, 2, 3, 3)
+    assert np.allclose(sorted(s.errors_mm), [0.4, 2.0])
+
+
+boxes = st.lists(st.tuples(st.floats(0, 500), st.floats(0, 400), st.floats(2, 40),
+                           st.floats(2, 40)), min_size=1, max_size=6)
+
+
+@settings(max_examples=40, deadline=None)
+@given(boxes)
+def test_truth_against_itself_is_perfect(items):
+    b = np.array([[x, y, x + w, y + h] for x, y, w, h in items])
+    s = evaluate_boxes({1: b}, {1: b})
+    assert s.recall == 1.0 and s.precision == 1.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(boxes)
+def test_matching_is_symmetric(items):
+    b = np.array([[x, y, x + w, y + h] for x, y, w, h in items])
+    shifted = b + 7.0
+    assert (box_matches(b, shifted) == box_matches(shifted, b).T).all()

@@ -1,0 +1,83 @@
+"""Single-view potential flaws: mask, blob response, evidence calibration, features."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from epiray.inspection.features import boxes_around, region_features
+from epiray.inspection.parameters import InspectionParameters
+from epiray.inspection.potential import analyse_frame, blob_response, casting_mask
+from inspection_synth import blob
+
+
+def _scene(seed=0, noise=1.0):
+    rng = np.random.default_rng(seed)
+    h, w = 240, 320
+    yy, xx = np.mgrid[:h, :w]
+    image = 80.0 + 0.1 * xx  # a sloping wall thickness
+    image[:, :20] = 10.0  # outside the field
+    image[:, 280:] = 220.0  # open background
+    image[120:, 20:280] += 40.0  # a straight step edge (thinner wall)
+    blob(image, (80.0, 60.0), 10.0, 2.5)
+    blob(image, (200.0, 60.0), 10.0, 2.5)
+    image += rng.normal(0, noise, image.shape)
+    return np.clip(np.rint(image), 0, 255).astype(np.uint8)
+
+
+def test_mask_excludes_dark_field_and_open_background():
+    m = casting_mask(_scene())
+    assert not m[:, :20].any() and not m[:, 280:].any()
+    assert m[60, 80] and m[200, 200]
+    # the erosion keeps the mask away from the field's border
+    assert not m[:, 20:20 + InspectionParameters().mask_erosion_px].any()
+
+
+def test_blob_response_peaks_on_blob_not_on_straight_edge():
+    image = _scene(noise=0.0).astype(np.float32)
+    r = blob_response(image, 2.0)
+    inner = r[30:230, 60:250]  # away from the corners where the step meets the field
+    peak = np.unravel_index(np.argmax(inner), inner.shape)
+    assert abs(peak[0] + 30 - 60) <= 1 and min(abs(peak[1] + 60 - 80), abs(peak[1] + 60 - 200)) <= 1
+    # a straight step: one Hessian eigenvalue is ~0, the response ~0 along it
+    assert r[115:126, 60:230].max() < 0.15 * r[60, 80]  # only the grey-level rounding
+
+
+def test_potential_flaws_find_both_blobs_first():
+    frame = analyse_frame(_scene())
+    top = frame.peaks[:2]
+    for target in ([80, 60], [200, 60]):
+        assert np.min(np.hypot(*(top - target).T)) <= 1.0
+    assert (frame.peak_evidence[:2] > 3.0).all()
+
+
+def test_evidence_is_calibrated_on_noise():
+    # On pure noise the evidence is -log10 of the tail probability: P(e >= 2) ~ 1 %.
+    rng = np.random.default_rng(3)
+    image = np.full((300, 300), 100.0)
+    image[:, :10], image[:, -10:] = 5.0, 240.0
+    image = np.clip(np.rint(image + rng.normal(0, 2.0, image.shape)), 0, 255).astype(np.uint8)
+    frame = analyse_frame(image)
+    ys, xs = np.nonzero(frame.mask)
+    e = frame.sample(np.stack([xs, ys], axis=1).astype(float))
+    assert 0.005 < np.mean(e >= 2.0) < 0.02
+    assert 0.08 < np.mean(e >= 1.0) < 0.12
+    # off the image: no evidence
+    assert (frame.sample(np.array([[-5.0, 3.0], [np.nan, 1.0], [1e4, 1.0]])) == 0).all()
+
+
+def test_region_features_of_an_analytic_blob():
+    image = np.full((61, 61), 100.0)
+    blob(image, (30.0, 30.0), 20.0, 3.0)
+    f = region_features(image, np.array([[30.0, 30.0]]))
+    # centre mean (r <= 2) of 20 exp(-r^2/18) minus the ring (7-11 px, ~0.5)
+    assert 16.0 < f["contrast"][0] < 19.5
+    # half contrast at r = 3 sqrt(2 ln 2) = 3.5 px: the profile crosses between 3 and 4
+    assert f["radius_px"][0] in (3.0, 4.0)
+    assert abs(f["elongation"][0] - 1.0) < 0.05
+    assert f["profile"].shape == (1, 12) and f["profile"][0, 0] > f["profile"][0, 5]
+
+
+def test_boxes_are_clipped_and_sized_by_radius():
+    b = boxes_around(np.array([[2.0, 50.0], [50.0, 50.0]]), np.array([3.0, 30.0]), (100, 100))
+    assert b[0].tolist() == [0.0, 44.0, 8.0, 56.0]
+    assert b[1].tolist() == [30.0, 30.0, 70.0, 70.0]  # half-side capped at 20 px

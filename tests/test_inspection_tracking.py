@@ -1,0 +1,167 @@
+"""Matching, tracking and 3-D verification on a synthetic sequence with known 3-D flaws."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from epiray import HyperbolicModel
+from epiray.geometry.triangulation import triangulate
+from epiray.geometry.volume import Box
+from epiray.inspection import C0001_VOLUME, evaluate_boxes, inspect_sequence
+from epiray.inspection.matching import match_pairs, rotation_angles
+from epiray.inspection.parameters import InspectionParameters
+from epiray.inspection.tracking import Track, merge_tracks, view_weights
+from epiray.inspection.views import ViewSet
+from inspection_synth import TRUE_POINTS, synthetic_poses, synthetic_sequence
+
+
+@pytest.fixture(scope="module")
+def sequence():
+    return synthetic_sequence()
+
+
+@pytest.fixture(scope="module")
+def inspected(sequence):
+    images, poses, model, _ = sequence
+    return inspect_sequence(images, poses, model, C0001_VOLUME)
+
+
+def test_viewset_projection_matches_the_model():
+    model = HyperbolicModel.c0001()
+    poses = synthetic_poses(5)
+    views = ViewSet(model, poses)
+    rng = np.random.default_rng(1)
+    points = rng.uniform([-120, -120, -40], [0, 40, 10], (50, 3))
+    x = views.project(points)
+    for k, pose in enumerate(poses):
+        expected = model.project(points, pose, on_invalid="nan")
+        assert np.allclose(x[k], expected, equal_nan=True, atol=1e-9)
+
+
+def test_viewset_triangulation_agrees_with_the_nonlinear_one():
+    model = HyperbolicModel.c0001()
+    poses = synthetic_poses(6)
+    views = ViewSet(model, poses)
+    x = views.project(TRUE_POINTS)  # (V, N, 2), exact
+    points, residuals = views.triangulate(np.arange(6), x)
+    assert np.abs(points - TRUE_POINTS).max() < 1e-6 and np.nanmax(residuals) < 1e-6
+    noisy = x + np.random.default_rng(2).normal(0, 0.5, x.shape)
+    linear, _ = views.triangulate(np.arange(6), noisy)
+    full, _ = triangulate(model, poses, noisy)
+    assert np.abs(linear - full).max() < 2.0  # both estimates of the same point
+
+
+def test_rotation_angles_and_weights():
+    poses = synthetic_poses(4, step_deg=5.0)
+    a = rotation_angles(poses)
+    assert np.allclose(np.diag(a), 0.0, atol=1e-5)
+    assert np.allclose(a[0, 1:], [5.0, 10.0, 15.0], atol=1e-6)
+    assert np.allclose(view_weights(a, 5.0), 1.0)
+    assert np.allclose(view_weights(rotation_angles(synthetic_poses(4, step_deg=10.0)), 5.0),
+                       2.0)
+
+
+def test_pairs_triangulate_to_the_true_points():
+    model = HyperbolicModel.c0001()
+    poses = synthetic_poses(3)
+    seeds = [model.project(TRUE_POINTS, p) for p in poses]
+    seeds = [np.concatenate([s, [[300.0, 300.0]]]) for s in seeds]  # one unmatched seed each
+    hyp = match_pairs(model, poses, seeds, C0001_VOLUME, pair_angle_deg=11.0,
+                      tolerance_px=1.0)
+    # three true points in each of the 3 pairs (0-1, 0-2, 1-2)
+    found = np.min(np.linalg.norm(hyp.points[:, None] - TRUE_POINTS[None], axis=2), axis=1)
+    assert (found < 1e-3).sum() == 9
+    # a volume that excludes everything yields nothing
+    empty = match_pairs(model, poses, seeds, Box([500, 500, 500], [501, 501, 501]),
+                        pair_angle_deg=11.0, tolerance_px=1.0)
+    assert len(empty) == 0
+
+
+def test_tracking_finds_the_flaws_and_drops_single_view_blobs(sequence, inspected):
+    _, _, _, truth = sequence
+    tracked = evaluate_boxes(inspected.detections, truth)
+    single = evaluate_boxes(inspected.single_view, truth)
+    assert tracked.recall == 1.0 and tracked.precision == 1.0
+    assert single.recall == 1.0 and single.precision < 0.3  # the false blobs are there
+    assert len(inspected.flaws) == len(TRUE_POINTS)
+    error = np.min(np.linalg.norm(np.array([f.position_mm for f in inspected.flaws])[:, None]
+                                  - TRUE_POINTS[None], axis=2), axis=0)
+    assert error.max() < 1.0  # mm
+    assert all(f.reprojection_rms_px < 0.5 for f in inspected.flaws)
+
+
+def test_gaps_of_missed_detections_are_tolerated():
+    # Frame 6 without the flaws' blobs (hidden, say): the tracks bridge the gap.
+    images, poses, model, truth = synthetic_sequence(seed=4, false_blobs=0)
+    blank, _, _, _ = synthetic_sequence(seed=5, false_blobs=0, points=np.zeros((0, 3)))
+    images[6], truth[6] = blank[6], np.zeros((0, 4))
+    r = inspect_sequence(images, poses, model, C0001_VOLUME)
+    assert len(r.flaws) == len(TRUE_POINTS)
+    scores = evaluate_boxes(r.detections, truth)
+    # A lone sighting beyond the gap at the end of a short track is dropped (one box).
+    assert scores.recall >= 0.95 and scores.precision >= 0.9
+    long = max(r.flaws, key=lambda f: len(f.frames))
+    assert {5, 7}.issubset(long.frames) and len(long.frames) == 11
+
+
+def test_outside_the_volume_is_rejected(sequence):
+    images, poses, model, _ = sequence
+    # A box that holds only the first flaw: the others are no flaws of this casting.
+    box = Box([-55, -8, -30], [-40, 5, -10])
+    r = inspect_sequence(images, poses, model, box, InspectionParameters())
+    assert len(r.flaws) == 1 and np.linalg.norm(r.flaws[0].position_mm - TRUE_POINTS[0]) < 1
+
+
+def test_merge_groups_tracks_following_one_flaw():
+    views = np.arange(5)
+    base = np.stack([np.linspace(100, 140, 5), np.full(5, 50.0)], axis=1)
+
+    def track(offset):
+        return Track(np.zeros(3), views, base + offset, np.ones(5), np.zeros(5), 1.0, True)
+
+    groups = merge_tracks([track([0, 0]), track([60, 0]), track([5, 3])], merge_px=16.0)
+    assert groups == [[0, 2], [1]]
+
+
+def test_cost_is_linear_in_the_number_of_frames():
+    # Hypotheses per frame stay bounded when the sequence grows (no combinatorial growth).
+    counts = []
+    for n in (8, 16):
+        images, poses, model, _ = synthetic_sequence(n_frames=n, seed=6)
+        counts.append(inspect_sequence(images, poses, model, C0001_VOLUME).hypotheses / n)
+    assert counts[1] < 1.6 * counts[0]
+
+
+def test_viewset_refinement_matches_the_geometry_triangulation():
+    # The pixel-error minimum found by ViewSet.refine equals epiray.geometry's LM result.
+    model = HyperbolicModel.c0001()
+    poses = synthetic_poses(8)
+    views = ViewSet(model, poses)
+    x = views.project(TRUE_POINTS[:1])[:, 0] + np.random.default_rng(7).normal(0, 0.7, (8, 2))
+    start, _ = views.triangulate(np.arange(8), x)
+    point, residuals = views.refine(np.arange(8), x, start)
+    oracle, oracle_res = triangulate(model, poses, x)
+    assert np.abs(point - oracle).max() < 1e-3
+    assert np.allclose(residuals, oracle_res, atol=1e-4)
+
+
+def test_structures_repeating_with_the_part_are_rejected():
+    # Blobs at a point and at its copies every 72 degrees: a "structure" of a 5-fold part.
+    from epiray.inspection.structures import symmetric_copies
+
+    point = TRUE_POINTS[1]
+    ring = np.concatenate([point[None], symmetric_copies(point, 5)])
+    images, poses, model, _ = synthetic_sequence(n_frames=24, seed=8, false_blobs=0,
+                                                 points=np.concatenate([ring,
+                                                                        TRUE_POINTS[:1]]))
+    plain = inspect_sequence(images, poses, model, C0001_VOLUME)
+    known = inspect_sequence(images, poses, model, C0001_VOLUME,
+                             InspectionParameters(symmetry_order=5))
+    near = [np.min(np.linalg.norm(np.array([f.position_mm for f in r.flaws]) - point, axis=1))
+            for r in (plain, known)]
+    assert near[0] < 1.0  # without knowledge of the part it is (wrongly) a flaw
+    assert near[1] > 5.0  # with it, rejected as a structure
+    # the lone flaw (no copies) survives
+    assert np.min(np.linalg.norm(np.array([f.position_mm for f in known.flaws])
+                                 - TRUE_POINTS[0], axis=1)) < 1.0

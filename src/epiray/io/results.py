@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from .atomic import write_text_atomic
 
 MODES = ("tracked", "single-view")
 
@@ -89,19 +89,7 @@ def write_results(path, document: dict) -> None:
     >>> read_results(p)["detections"][0]["box"]
     [0.0, 0.0, 9.0, 9.0]
     """
-    path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise OSError(f"{path}: the folder {directory} does not exist")
-    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            json.dump(document, handle, indent=1)
-            handle.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(path, json.dumps(document, indent=1) + "\n")
 
 
 def read_results(path) -> dict:

@@ -13,14 +13,13 @@ from __future__ import annotations
 import base64
 import html
 import io
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ..geometry.epipolar import epipolar_curve
 from ..geometry.volume import Box
+from ..io.atomic import write_text_atomic
 
 
 def _figure_png(fig) -> str:
@@ -264,14 +263,4 @@ def write_inspection_report(path, series, result, *, volume=None, truth=None) ->
         truth_positions = np.array([r["position_mm"] for r in read_flaws(flaws_file)])
     text = inspection_report_html(series, result, volume=volume, evaluation=evaluation,
                                   truth_positions=truth_positions)
-    path = Path(path)
-    if not path.parent.exists():
-        raise OSError(f"{path}: folder {path.parent} does not exist")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(path, text)

@@ -1,10 +1,12 @@
 """``epiray demo``: the main job on built-in defaults, from simulation to inspection report.
 
-The demo calls the same command functions a user would, so it also exercises them.
+Each step is an ordinary ``epiray`` command line, run in this process, so the demo shows
+exactly what a user would type and exercises the same code.
 """
 
 from __future__ import annotations
 
+import shlex
 import time
 from pathlib import Path
 
@@ -13,57 +15,63 @@ import typer
 from ._app import app, console
 
 
-@app.command("demo")
-def demo_command(
-    out: Path = typer.Option(Path("demo-output"), "--out", help="Folder for everything made."),
-    gdxray: Path | None = typer.Option(
-        None, "--gdxray", help="Folder holding GDXray series (with C0001/): adds the real "
-        "seed experiment and its table."),
-):
-    """Simulate a plate and a wheel sequence, calibrate, draw the seed figure, inspect."""
-    from . import calibrate as calibrate_cli
-    from . import epipolar as epipolar_cli
-    from . import simulate as simulate_cli
-
-    out.mkdir(parents=True, exist_ok=True)
+def demo_steps(out: Path, gdxray: Path | None) -> list[tuple[str, list[str]]]:
+    """The demo's steps: (title, command-line arguments of ``epiray``)."""
+    sim, plate = out / "sim_wheel", out / "plate.png"
     steps = [
-        ("simulate a 12-frame wheel sequence with 6 flaws",
-         lambda: simulate_cli.wheel_command(out=out / "sim_wheel", frames=12, step_deg=5.0,
-                                            flaws=6, seed=0, size_min=2.0, size_max=8.0,
-                                            shrinkage=0.25, name="S0001", bits=8,
-                                            overwrite=True)),
+        ("simulate a 12-frame wheel sequence with 6 flaws of 2-8 mm",
+         ["simulate", "wheel", "--out", sim, "--frames", "12", "--flaws", "6", "--seed", "0",
+          "--size-min", "2", "--size-max", "8", "--overwrite"]),
         ("simulate a calibration plate",
-         lambda: simulate_cli.plate_command(out=out / "plate.png", pitch=12.0, hole=4.0,
-                                            thickness=5.0, rows=21, cols=29, distance=800.0,
-                                            tilt_deg=(1.5, -1.0, 3.0), energy=None, bits=8,
-                                            seed=0, noise_free=False)),
+         ["simulate", "plate", "-o", plate, "--pitch", "12", "--rows", "21", "--cols", "29",
+          "--distance", "800", "--tilt-deg", "1.5", "-1.0", "3.0", "--seed", "0"]),
         ("calibrate the hyperbolic model from the plate",
-         lambda: calibrate_cli.calibrate(
-             plate_image=out / "plate.png", pitch=12.0, output=out / "calib.json",
-             model="hyperbolic", source_distance=883.82366, plate_distance=800.0,
-             plate_angle=None, rows=21, cols=29, no_marker=True, polarity="auto",
-             report=out / "calib.html", gdxray=None)),
+         ["calibrate", plate, "--pitch", "12", "--rows", "21", "--cols", "29",
+          "--plate-distance", "800", "--no-marker", "-o", out / "calib.json",
+          "--report", out / "calib.html"]),
         ("seed figure on the built-in example system",
-         lambda: epipolar_cli.epipolar_command(series=None, frames=(3, 5), points=None,
-                                               output=out / "epipolar_example.png")),
+         ["epipolar", "--frames", "3", "5", "-o", out / "epipolar_example.png"]),
         ("seed figure on the simulated sequence",
-         lambda: epipolar_cli.epipolar_command(series=out / "sim_wheel" , frames=(3, 5),
-                                               points=None,
-                                               output=out / "epipolar_simulated.png")),
+         ["epipolar", sim, "--frames", "3", "5", "-o", out / "epipolar_simulated.png"]),
+        ("inspect the simulated sequence",
+         ["inspect", sim, "-o", out / "results_simulated.json",
+          "--report", out / "inspection_simulated.html"]),
+        ("evaluate against the simulation's truth",
+         ["evaluate", out / "results_simulated.json", sim]),
     ]
     if gdxray is not None:
         real = gdxray / "C0001"
         steps += [
             ("seed figure on GDXray C0001, frames 3 and 5",
-             lambda: epipolar_cli.epipolar_command(series=real, frames=(3, 5), points=None,
-                                                   output=out / "epipolar_c0001.png")),
+             ["epipolar", real, "--frames", "3", "5", "-o", out / "epipolar_c0001.png"]),
             ("epipolar errors of C0001's ground truth",
-             lambda: epipolar_cli.epipolar_table_command(series=real, gap=[1, 2])),
+             ["epipolar-table", real, "--gap", "1", "--gap", "2"]),
+            ("inspect C0001",
+             ["inspect", real, "-o", out / "results_c0001.json",
+              "--report", out / "inspection_c0001.html"]),
+            ("evaluate against C0001's ground truth",
+             ["evaluate", out / "results_c0001.json", real]),
         ]
+    return [(title, [str(a) for a in args]) for title, args in steps]
+
+
+@app.command("demo")
+def demo_command(
+    out: Path = typer.Option(Path("demo-output"), "--out", help="Folder for everything made."),
+    gdxray: Path | None = typer.Option(
+        None, "--gdxray", help="Folder holding GDXray series (with C0001/): adds the seed "
+        "experiment, its table and the inspection on the real wheel."),
+):
+    """Simulate a wheel sequence and a plate, calibrate, draw the seed figure, inspect."""
+    if gdxray is not None and not (gdxray / "C0001").is_dir():
+        raise ValueError(f"{gdxray}: no C0001/ series in this folder")
+    out.mkdir(parents=True, exist_ok=True)
+    steps = demo_steps(out, gdxray)
     start = time.perf_counter()
-    for number, (label, run) in enumerate(steps, start=1):
-        console.rule(f"[{number}/{len(steps)}] {label}")
+    for number, (title, args) in enumerate(steps, start=1):
+        console.rule(f"[{number}/{len(steps)}] {title}")
+        console.print(f"[dim]$ epiray {shlex.join(args)}[/dim]", highlight=False)
         began = time.perf_counter()
-        run()
+        app(args, standalone_mode=False)
         console.print(f"[dim]{time.perf_counter() - began:.1f} s[/dim]")
     console.rule(f"demo done in {time.perf_counter() - start:.1f} s: results in {out}/")

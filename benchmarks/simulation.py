@@ -19,12 +19,14 @@ import numpy as np
 
 from epiray import HyperbolicModel, Pose
 from epiray.simulation import (
+    Assembly,
     Detector,
     FlawedPhantom,
     HolePlate,
     Wheel,
     default_spectrum,
     detect,
+    random_dust,
     random_flaws,
     render,
     rotation_poses,
@@ -79,6 +81,26 @@ def gvxr_reference() -> float | None:
     return None
 
 
+def centroid_convergence(model, plate, pose) -> None:
+    """Noise-free hole centroids (C0001 detector chain, epiray's detector) against the
+    projected true centres, for s x s beams per pixel."""
+    from epiray.calibration import detect_holes
+
+    truth = model.project(plate.hole_centres(), pose, on_invalid="nan")
+    truth = truth[np.isfinite(truth).all(axis=1)]
+    print("noise-free centroid error of a 21 x 29 plate frame (C0001 model and detector; "
+          "detect_holes vs projected centres):")
+    for s in (1, 2, 3, 4):
+        start = time.perf_counter()
+        image = render(model, plate, pose, detector=Detector(bits=16), noise=False,
+                       supersample=s)
+        seconds = time.perf_counter() - start
+        found = detect_holes(image).centroids
+        gap = np.linalg.norm(found[:, None] - truth[None], axis=2).min(axis=1)
+        print(f"  supersample {s}: {len(found)} holes, rms {np.sqrt(np.mean(gap ** 2)):.4f} px, "
+              f"max {gap.max():.4f} px   (render {seconds:.2f} s)")
+
+
 def main() -> None:
     model = HyperbolicModel.c0001()
     pose = rotation_poses(1)[0]
@@ -87,6 +109,14 @@ def main() -> None:
     flawed = FlawedPhantom(wheel, [v for f in flaws for v in f.voids])
     plate = HolePlate(10.0, 4.0, 5.0, 15, 19)
     plate_pose = Pose.from_manipulator(0.0, 0.0, 500.0, 0.07, -0.05, 0.17)
+    cal_plate = HolePlate(12.0, 4.0, 2.0, 21, 29)
+    cal_pose = Pose.from_manipulator(3.0, -2.0, 800.0, 0.03, -0.02, 0.05)
+    rng = np.random.default_rng(0)
+    diameters = np.full((21, 29), 4.0)
+    diameters[10, 14:17] = diameters[11, 14] = 6.5
+    marked = HolePlate(12.0, 4.0, 2.0, 21, 29, present=(rng.random((21, 29)) > 0.1)
+                       | (diameters > 4), hole_diameters_mm=diameters)
+    dusty = Assembly([marked, random_dust(marked, 20, rng, (0.5, 2.0))])
     pixels = pixel_grid((768, 572))
     origin, directions = model.backproject(pixels, pose)
     lengths = wheel.path_lengths(origin, directions).reshape(572, 768)
@@ -104,11 +134,18 @@ def main() -> None:
         ("wheel frame, render()", lambda: render(model, wheel, pose, seed=0)),
         ("wheel + 10 flaws, render()", lambda: render(model, flawed, pose, seed=0)),
         ("plate 15 x 19 holes, render()", lambda: render(model, plate, plate_pose, seed=0)),
+        ("calibration plate 21 x 29, render()", lambda: render(model, cal_plate, cal_pose,
+                                                              seed=0)),
+        ("  same, supersample=3", lambda: render(model, cal_plate, cal_pose, seed=0,
+                                                 supersample=3)),
+        ("  + marker, 10 % missing, 20 dust, s=3", lambda: render(model, dusty, cal_pose,
+                                                                  seed=0, supersample=3)),
     ]
     print(f"epiray simulator, 768 x 572 frame, median of {REPEATS} runs")
     for label, function in rows:
         seconds = median_time(function)
         print(f"  {label:36s} {seconds * 1000:8.1f} ms   ({seconds / 1.0:5.2f} x the 1 s target)")
+    centroid_convergence(model, cal_plate, cal_pose)
     reference = gvxr_reference()
     if reference is None:
         print("  gVirtualXray reference: gvxr not installed (skipped)")

@@ -27,6 +27,42 @@ def test_plate_command(tmp_path):
     assert len(truth["hole_centres_mm"]) == 99 and truth["model"]["type"] == "hyperbolic"
 
 
+def test_plate_command_with_marker_missing_holes_and_dust(tmp_path):
+    out = tmp_path / "plate.png"
+    result = runner.invoke(app, ["simulate", "plate", "-o", str(out), "--rows", "9", "--cols",
+                                 "11", "--missing", "0.2", "--dust", "5", "--dust-size", "1",
+                                 "2", "--supersample", "2", "--marker", "--seed", "3"])
+    assert result.exit_code == 0, result.output
+    truth = json.loads(out.with_suffix(".json").read_text())
+    present = np.array(truth["hole_present"]).reshape(9, 11)
+    diameters = np.array(truth["hole_diameters_mm"]).reshape(9, 11)
+    assert 0.6 * 99 < present.sum() < 0.95 * 99
+    # the L marker: (i, j) = (0, 0), (1, 0), (2, 0), (0, 1) at the centre hole (row 4, col 5)
+    assert np.argwhere(diameters > 4.0).tolist() == [[4, 5], [4, 6], [4, 7], [5, 5]]
+    assert present[4, 5:8].all() and present[5, 5]
+    assert len(truth["dust"]["centres_mm"]) == 5 and truth["supersample"] == 2
+    assert read_image(out).shape == (572, 768)
+    dust_px = np.array(truth["dust"]["pixels"])
+    seen = np.isfinite(dust_px).all(axis=1)
+    assert seen.any()
+    # plain run of the same plate: the dust darkens the image where it lies
+    plain = tmp_path / "plain.png"
+    runner.invoke(app, ["simulate", "plate", "-o", str(plain), "--rows", "9", "--cols", "11",
+                        "--missing", "0.2", "--supersample", "2", "--marker", "--seed", "3",
+                        "--noise-free"])
+    dusty = tmp_path / "dusty.png"
+    runner.invoke(app, ["simulate", "plate", "-o", str(dusty), "--rows", "9", "--cols", "11",
+                        "--missing", "0.2", "--dust", "5", "--dust-size", "1", "2",
+                        "--supersample", "2", "--marker", "--seed", "3", "--noise-free"])
+    a, b = read_image(plain).astype(int), read_image(dusty).astype(int)
+    cols, rows = np.rint(dust_px[seen]).astype(int).T
+    assert (a[rows, cols] - b[rows, cols] > 10).all()
+    assert (a != b).mean() < 0.01
+    result = runner.invoke(app, ["simulate", "plate", "-o", str(out), "--rows", "8",
+                                 "--marker"])
+    assert result.exit_code != 0 and "odd" in str(result.exception)
+
+
 def test_wheel_command(tmp_path):
     out = tmp_path / "wheel"
     result = runner.invoke(app, ["simulate", "wheel", "--out", str(out), "--frames", "2",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import typer
@@ -54,26 +55,66 @@ def plate_command(
     bits: int = typer.Option(8, help="Output bits: 8 or 16."),
     seed: int = typer.Option(0, help="Noise seed."),
     noise_free: bool = typer.Option(False, "--noise-free", help="No quantum or read noise."),
+    # Annotated options keep plain defaults, so the command also runs as a Python function
+    missing: Annotated[float, typer.Option(
+        min=0.0, max=1.0, help="Fraction of the holes left out at random.")] = 0.0,
+    dust: Annotated[int, typer.Option(
+        min=0, help="Number of steel dust spheres on the source-side face.")] = 0,
+    dust_size: Annotated[tuple[float, float], typer.Option(
+        help="Range of the dust diameters, mm.")] = (0.2, 1.0),
+    supersample: Annotated[int, typer.Option(
+        min=1, max=8, help="S x S beams per pixel (3 removes the sampling error of the "
+        "hole edges).")] = 1,
+    marker: Annotated[bool, typer.Option(
+        "--marker/--no-marker", help="An L of four larger holes at the centre (the "
+        "orientation marker `epiray calibrate` looks for; needs odd rows and cols).")] = False,
+    marker_hole: Annotated[float | None, typer.Option(
+        help="Marker hole diameter, mm (default: 1.6 x --hole, below the pitch).")] = None,
 ):
     """Simulate an image of a hole plate through C0001's imaging model; writes a .json beside
     the image with the plate, the pose and the model (the calibration truth)."""
+    from ..calibration.plate import DEFAULT_MARKER, PlateSpec
+    from ..calibration.synthetic import plate_phantom
     from ..geometry import HyperbolicModel, Pose
     from ..io import write_image
-    from ..simulation import HolePlate, render
+    from ..simulation import Assembly, random_dust, render
 
-    plate = HolePlate(pitch, hole, thickness, rows, cols)
+    big = min(1.6 * hole, 0.5 * (hole + pitch)) if marker_hole is None else marker_hole
+    if marker and (rows % 2 == 0 or cols % 2 == 0):
+        raise ValueError(f"--marker needs odd --rows and --cols, got {rows} x {cols}")
+    rng = np.random.default_rng(seed)
+    spec = PlateSpec(pitch, rows, cols, marker=DEFAULT_MARKER if marker else None)
+    if rows % 2 and cols % 2:
+        plate, _, _ = plate_phantom(spec, hole_diameter=hole, marker_diameter=big,
+                                    thickness=thickness, missing=missing, rng=rng)
+    else:  # no marker: any grid
+        from ..simulation import HolePlate
+
+        plate = HolePlate(pitch, hole, thickness, rows, cols,
+                          present=rng.random((rows, cols)) >= missing)
+    particles = random_dust(plate, dust, rng, tuple(dust_size))
+    phantom = Assembly([plate, particles]) if dust else plate
     pose = Pose.from_manipulator(0.0, 0.0, distance, *np.deg2rad(tilt_deg))
     model = HyperbolicModel.c0001()
     detector, noise = _detector(bits, noise_free)
-    image = render(model, plate, pose, detector=detector, energy_kev=energy, seed=seed,
-                   noise=noise)
+    image = render(model, phantom, pose, detector=detector, energy_kev=energy, seed=seed,
+                   noise=noise, supersample=supersample)
     with atomic_output(out) as tmp:
         write_image(tmp, image)
     truth = {"plate": {"pitch_mm": pitch, "hole_diameter_mm": hole, "thickness_mm": thickness,
-                       "rows": rows, "cols": cols, "margin_mm": plate.margin_mm},
+                       "rows": rows, "cols": cols, "margin_mm": plate.margin_mm,
+                       "marker": [list(m) for m in spec.marker] if marker else None,
+                       "marker_diameter_mm": big if marker else None},
              "pose": pose.as_matrix().tolist(), "manipulator": pose.to_manipulator().tolist(),
-             "model": model.to_dict(), "image": out.name,
-             "hole_centres_mm": plate.hole_centres().tolist()}
+             "model": model.to_dict(), "image": out.name, "supersample": supersample,
+             "hole_centres_mm": plate.hole_centres().tolist(),
+             "hole_present": plate.present.ravel().tolist(),
+             "hole_diameters_mm": plate.hole_diameters_mm.ravel().tolist(),
+             "dust": {"centres_mm": particles.centres.tolist(),
+                      "diameters_mm": particles.diameters_mm.tolist(),
+                      "material": particles.material.name,
+                      "pixels": (model.project(particles.centres, pose, on_invalid="nan")
+                                 .tolist() if dust else [])}}
     sidecar = out.with_suffix(".json")
     with atomic_output(sidecar) as tmp:
         tmp.write_text(json.dumps(truth, indent=1))

@@ -200,3 +200,53 @@ def transmission(lengths_mm: np.ndarray, material: Material, spectrum: Spectrum)
     grid = np.linspace(0.0, max(top, 1e-6), 8193)
     log_t = np.log(np.exp(-grid[:, None] * mu) @ w)
     return np.exp(np.interp(lengths, grid, log_t))
+
+
+def mixed_transmission(parts: Sequence[tuple[Material, np.ndarray]],
+                       spectrum: Spectrum) -> np.ndarray:
+    """Beer-Lambert signal transmission through path lengths in several materials.
+
+    ``T = sum_E w_E exp(-sum_m mu_m(E) L_m)``. Rays crossing only the first material use
+    :func:`transmission`'s table; rays that also cross another one (dust on a plate: a few
+    pixels) are summed over the spectrum exactly.
+
+    Parameters
+    ----------
+    parts : sequence of (Material, ndarray)
+        Each material with its path lengths, mm; all arrays of one shape.
+    spectrum : Spectrum
+
+    Returns
+    -------
+    ndarray, the shape of the lengths
+        Transmitted fraction of the open-beam signal, in (0, 1].
+
+    Examples
+    --------
+    >>> mono = Spectrum.monochromatic(60.0)
+    >>> t = mixed_transmission([(ALUMINIUM, np.array([2.0])), (STEEL, np.array([0.5]))], mono)
+    >>> bool(np.isclose(t[0], np.exp(-2.0 * ALUMINIUM.mu(60.0)[0] - 0.5 * STEEL.mu(60.0)[0])))
+    True
+    """
+    if not parts:
+        raise ValueError("mixed_transmission needs at least one (material, lengths) pair")
+    first_material, first = parts[0]
+    first = np.asarray(first, dtype=np.float64)
+    others = [np.asarray(lengths, dtype=np.float64) for _, lengths in parts[1:]]
+    if any(o.shape != first.shape for o in others):
+        raise ValueError("mixed_transmission: all path-length arrays need the same shape")
+    crossed = np.zeros(first.shape, bool)
+    for lengths in others:
+        crossed |= lengths > 0
+    out = np.array(transmission(first, first_material, spectrum), dtype=np.float64)
+    if not crossed.any():
+        return out
+    mu = np.stack([m.mu(spectrum.energies_kev) for m, _ in parts])  # (M, E)
+    stacked = np.stack([first[crossed]] + [o[crossed] for o in others], axis=1)  # (K, M)
+    w = spectrum.signal_weights
+    values = np.empty(len(stacked))
+    for start in range(0, len(stacked), 65536):  # bounded memory: (chunk, E) at a time
+        chunk = stacked[start:start + 65536]
+        values[start:start + len(chunk)] = np.exp(-(chunk @ mu)) @ w
+    out[crossed] = values
+    return out

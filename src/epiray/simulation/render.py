@@ -1,4 +1,6 @@
-"""Ray casting: one beam per pixel through the imaging model, Beer-Lambert, the detector chain.
+"""Ray casting: beams through the imaging model, Beer-Lambert, the detector chain.
+
+One beam per pixel, or s x s spread over it (``supersample``).
 
 The beams come from the same :class:`~epiray.geometry.ProjectionModel` that projects points, so
 a simulated image carries exactly the model's distortion: a casting point projected with
@@ -12,7 +14,7 @@ import numpy as np
 from ..geometry import Pose, ProjectionModel
 from .detector import Detector, detect
 from .phantom import Phantom
-from .physics import Spectrum, transmission
+from .physics import Spectrum, mixed_transmission
 
 DEFAULT_IMAGE_SIZE = (768, 572)
 
@@ -65,8 +67,34 @@ def pixel_grid(image_size) -> np.ndarray:
     return np.column_stack([gx.ravel(), gy.ravel()])
 
 
+def subpixel_offsets(supersample: int) -> np.ndarray:
+    """Offsets ``(dx, dy)`` (px) of the s x s beams sampling a pixel, shape (s*s, 2).
+
+    The centres of an s x s grid of equal sub-pixels: ``(k + 1/2) / s - 1/2``, k = 0..s-1;
+    ``supersample=1`` gives the pixel centre alone.
+
+    Examples
+    --------
+    >>> subpixel_offsets(2).tolist()
+    [[-0.25, -0.25], [0.25, -0.25], [-0.25, 0.25], [0.25, 0.25]]
+    """
+    if int(supersample) != supersample or supersample < 1:
+        raise ValueError(f"supersample must be an integer >= 1, got {supersample}")
+    s = int(supersample)
+    k = (np.arange(s) + 0.5) / s - 0.5
+    gx, gy = np.meshgrid(k, k)
+    return np.column_stack([gx.ravel(), gy.ravel()])
+
+
+def _sub_beams(model: ProjectionModel, pose: Pose, image_size, supersample: int):
+    """Yield ``(origin, directions (h*w, 3))`` for each of the s*s sub-pixel offsets."""
+    pixels = pixel_grid(image_size)
+    for offset in subpixel_offsets(supersample):
+        yield model.backproject(pixels + offset if offset.any() else pixels, pose)
+
+
 def path_length_image(model: ProjectionModel, phantom: Phantom, pose: Pose,
-                      image_size=DEFAULT_IMAGE_SIZE) -> np.ndarray:
+                      image_size=DEFAULT_IMAGE_SIZE, *, supersample: int = 1) -> np.ndarray:
     """Path length through the phantom of each pixel's beam.
 
     Parameters
@@ -74,15 +102,18 @@ def path_length_image(model: ProjectionModel, phantom: Phantom, pose: Pose,
     model : ProjectionModel
         Imaging model (gives the beams).
     phantom : Phantom
+        All its materials count (an :class:`~epiray.simulation.Assembly`: their sum).
     pose : Pose
         Pose of the phantom in this view.
     image_size : tuple of int
         ``(width, height)``, pixels.
+    supersample : int
+        s: the mean over s x s beams spread evenly over each pixel (1: the pixel centre).
 
     Returns
     -------
     ndarray, shape (height, width), float64
-        mm of material along each pixel's beam.
+        mm of material along each pixel's beam (mean over its beams).
 
     Examples
     --------
@@ -97,20 +128,43 @@ def path_length_image(model: ProjectionModel, phantom: Phantom, pose: Pose,
     """
     check_pose(model, phantom, pose)
     w, h = (int(v) for v in image_size)
-    origin, directions = model.backproject(pixel_grid(image_size), pose)
-    return phantom.path_lengths(origin, directions).reshape(h, w)
+    total = np.zeros(w * h)
+    for origin, directions in _sub_beams(model, pose, image_size, supersample):
+        total += phantom._lengths(origin, directions)  # unit beams: no need to check them
+    return (total / subpixel_offsets(supersample).shape[0]).reshape(h, w)
 
 
 def transmission_image(model: ProjectionModel, phantom: Phantom, pose: Pose,
                        image_size=DEFAULT_IMAGE_SIZE, *, spectrum: Spectrum | None = None,
-                       energy_kev: float | None = None) -> np.ndarray:
+                       energy_kev: float | None = None, supersample: int = 1) -> np.ndarray:
     """Noise-free Beer-Lambert transmission of each pixel's beam, (height, width), in (0, 1].
 
     ``exp(-mu L)`` at ``energy_kev``, or the detector-weighted sum over a spectrum's bins
-    (default: :func:`default_spectrum`).
+    (default: :func:`default_spectrum`), through each of the phantom's materials. With
+    ``supersample`` s > 1 the *transmission* (not the path length) is averaged over s x s beams
+    per pixel, as a pixel integrates the radiation falling on it: edges are then
+    area-weighted instead of sampled at one point.
+
+    Examples
+    --------
+    >>> from epiray import LinearModel, Pose
+    >>> from epiray.simulation import Block
+    >>> model = LinearModel(1000.0, np.array([[5.0, 0, 2], [0, 5.0, 2], [0, 0, 1]]))
+    >>> pose = Pose.from_manipulator(0, 0, 500, 0, 0, 0)  # 10 px per mm at the block
+    >>> block = Block((0.05, 100.0, 20.0))  # a 0.5 px wide strip along the middle column
+    >>> t1 = transmission_image(model, block, pose, (5, 5), energy_kev=60.0)
+    >>> t4 = transmission_image(model, block, pose, (5, 5), energy_kev=60.0, supersample=4)
+    >>> t1[2].round(3).tolist(), t4[2].round(3).tolist()  # centre only / half the pixel
+    ([1.0, 1.0, 0.223, 1.0, 1.0], [1.0, 1.0, 0.612, 1.0, 1.0])
     """
-    lengths = path_length_image(model, phantom, pose, image_size)
-    return transmission(lengths, phantom.material, _spectrum(spectrum, energy_kev))
+    check_pose(model, phantom, pose)
+    spectrum = _spectrum(spectrum, energy_kev)
+    w, h = (int(v) for v in image_size)
+    total = np.zeros(w * h)
+    for origin, directions in _sub_beams(model, pose, image_size, supersample):
+        # the model's beams are unit vectors already: skip the public method's checks
+        total += mixed_transmission(phantom._material_lengths(origin, directions), spectrum)
+    return (total / subpixel_offsets(supersample).shape[0]).reshape(h, w)
 
 
 def focal_sigma(model: ProjectionModel, phantom: Phantom, pose: Pose,
@@ -127,7 +181,7 @@ def focal_sigma(model: ProjectionModel, phantom: Phantom, pose: Pose,
 def render(model: ProjectionModel, phantom: Phantom, pose: Pose,
            image_size=DEFAULT_IMAGE_SIZE, *, detector: Detector | None = None,
            spectrum: Spectrum | None = None, energy_kev: float | None = None,
-           seed: int | None = None, noise: bool = True) -> np.ndarray:
+           seed: int | None = None, noise: bool = True, supersample: int = 1) -> np.ndarray:
     """Simulate an X-ray image of a phantom.
 
     Parameters
@@ -151,6 +205,10 @@ def render(model: ProjectionModel, phantom: Phantom, pose: Pose,
         Seed of the noise.
     noise : bool
         False gives the expected (noise-free) image.
+    supersample : int
+        s x s beams per pixel, their transmissions averaged (1: one beam through the pixel
+        centre). 3 removes most of the sampling error of sharp edges (hole centroids:
+        see :func:`transmission_image`) at 9 times the ray-casting cost.
 
     Returns
     -------
@@ -174,7 +232,7 @@ def render(model: ProjectionModel, phantom: Phantom, pose: Pose,
     """
     detector = Detector() if detector is None else detector
     t = transmission_image(model, phantom, pose, image_size, spectrum=spectrum,
-                           energy_kev=energy_kev)
+                           energy_kev=energy_kev, supersample=supersample)
     sigma = focal_sigma(model, phantom, pose, detector)
     return detect(t, detector, focal_sigma_px=sigma, noise=noise,
                   rng=np.random.default_rng(seed))

@@ -125,7 +125,6 @@ def main() -> None:
 
     rows = [
         ("beams of 439k pixels (backproject)", lambda: model.backproject(pixels, pose)),
-        ("  same via model.backproject (BLAS)", lambda: model.backproject(pixels, pose)),
         ("wheel path lengths", lambda: wheel.path_lengths(origin, directions)),
         ("10 flaws' chords", lambda: flawed.void_lengths(origin, directions)),
         ("polychromatic transmission", lambda: transmission(lengths, wheel.material, spectrum)),

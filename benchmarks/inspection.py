@@ -6,6 +6,12 @@ otherwise on a synthetic 36-frame sequence of the same size written to a tempora
 Prints the best of a few repetitions (the machine is shared).
 
     EPIRAY_GDXRAY=/path/to/gdxray .venv/bin/python benchmarks/inspection.py
+    EPIRAY_GDXRAY=/path/to/gdxray .venv/bin/python benchmarks/inspection.py --accuracy
+
+``--accuracy`` prints the figures of issue 5 instead: C0001 subsets (all, odd, even, 1-18,
+19-36), C0001 with superimposed flaws (seeds 0-3, six 2-6 mm flaws each) and simulated
+wheel sequences (seeds 0-2, 36 frames, six 2-8 mm flaws): box and flaw level recall and
+precision, and the 3-D error of the found flaws (a true flaw is found within 3 mm).
 """
 
 from __future__ import annotations
@@ -49,9 +55,70 @@ def _best(fn) -> tuple[float, object]:
     return best, value
 
 
+def _flaw_figures(series, result, truth_positions):
+    from epiray.inspection.evaluation import box_matches, evaluate_flaws
+
+    scores = evaluate_flaws(np.array([f.position_mm for f in result.flaws]).reshape(-1, 3),
+                            truth_positions)
+    correct = 0  # near a true flaw, or following ground-truth boxes (real flaws of C0001)
+    for flaw in result.flaws:
+        near = len(truth_positions) and np.linalg.norm(
+            truth_positions - flaw.position_mm, axis=1).min() <= 3.0
+        hits = [box_matches(b[None], series.ground_truth(f)).any()
+                for f, b in zip(flaw.frames, flaw.boxes, strict=True)]
+        correct += bool(near or np.mean(hits) >= 0.5)
+    return scores, correct
+
+
+def _row(name, series, result, truth_positions=None, frames=None):
+    frames = result.frames if frames is None else frames
+    truth = {f: series.ground_truth(f) for f in frames}
+    b = evaluate_boxes(result.detections, truth, frames)
+    text = f"{name:22s} boxes R {b.recall:.3f} P {b.precision:.3f}"
+    if truth_positions is not None:
+        s, correct = _flaw_figures(series, result, truth_positions)
+        e = np.array(s.errors_mm)
+        text += (f" | flaws found {s.found}/{s.truth}, correct {correct}/{len(result.flaws)}"
+                 f" | 3-D error mean {e.mean() if e.size else np.nan:.2f} max "
+                 f"{e.max() if e.size else np.nan:.2f} mm, <= 1 mm: {(e <= 1).sum()}/{e.size}")
+    print(text, flush=True)
+
+
+def accuracy(path: Path | None) -> None:
+    from epiray.io.flaws import read_flaws
+    from epiray.simulation import simulate_wheel_sequence, superimpose_flaws
+
+    with tempfile.TemporaryDirectory() as tmp:
+        if path is not None and path.is_dir():
+            series = load_gdxray(path)
+            f = series.frames
+            for name, frames in (("C0001 all", f), ("C0001 odd", f[0::2]),
+                                 ("C0001 even", f[1::2]), ("C0001 1-18", f[:18]),
+                                 ("C0001 19-36", f[18:])):
+                result, _, _ = inspect_series(series, frames=frames)
+                _row(name, series, result)
+            for seed in range(4):
+                out = Path(tmp) / f"sup{seed}" / "C0001"
+                sim = superimpose_flaws(series, out, n_flaws=6, seed=seed, size_mm=(2.0, 6.0))
+                sup = load_gdxray(out)
+                result, _, _ = inspect_series(sup)
+                _row(f"superimposed seed {seed}", sup, result,
+                     np.array([fl.position_mm for fl in sim.flaws]))
+        for seed in range(3):
+            out = Path(tmp) / f"sim{seed}" / "S0001"
+            simulate_wheel_sequence(out, n_frames=36, n_flaws=6, seed=seed, size_mm=(2.0, 8.0))
+            sim = load_gdxray(out)
+            result, _, _ = inspect_series(sim)
+            truth = np.array([r["position_mm"] for r in read_flaws(out / "flaws.json")])
+            _row(f"simulated seed {seed}", sim, result, truth)
+
+
 def main() -> None:
     root = os.environ.get("EPIRAY_GDXRAY")
     path = Path(root) / "C0001" if root else None
+    if "--accuracy" in sys.argv[1:]:
+        accuracy(path)
+        return
     with tempfile.TemporaryDirectory() as tmp:
         if path is None or not path.is_dir():
             path = _synthetic_series(Path(tmp) / "S0001")

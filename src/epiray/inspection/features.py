@@ -130,14 +130,16 @@ def boxes_around(centres: np.ndarray, radius_px: np.ndarray, shape: tuple[int, i
 
 
 def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0, radius: int = 7,
-                    iterations: int = 6) -> np.ndarray:
+                    iterations: int = 12, fit_sigma: bool = False) -> np.ndarray:
     """Sub-pixel centre of a blob: least-squares fit of a Gaussian on a sloping plane.
 
     Model over the ``radius`` window of the log image: ``a + b u + c v + A exp(-((u - u0)^2 +
-    (v - v0)^2) / (2 sigma^2))``, by Gauss-Newton on all six parameters. The plane absorbs
-    the background gradient that pulls simpler estimates (centroids, response peaks) off
-    the centre. Falls back to ``pixel`` when the fit does not converge to a bright blob
-    within 3 px.
+    (v - v0)^2) / (2 s^2))``, by Gauss-Newton on all six parameters (seven with
+    ``fit_sigma``: the width ``s`` too, starting from ``sigma``). The plane absorbs the
+    background gradient that pulls simpler estimates (centroids, response peaks) off the
+    centre; fitting the width keeps a large flaw from being fitted by a small Gaussian on
+    one of its flanks. Falls back to ``pixel`` when the fit does not converge to a bright
+    blob within ``max(3, radius / 2)`` px.
 
     Parameters
     ----------
@@ -146,7 +148,11 @@ def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0, radius: int = 
     pixel : array_like, (2,)
         Starting centre ``(x, y)``, px.
     sigma : float
-        Blob scale, px.
+        Blob scale (or its starting value), px.
+    radius : int
+        Half-side of the fitted window, px.
+    fit_sigma : bool
+        Fit the width too.
 
     Returns
     -------
@@ -159,6 +165,10 @@ def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0, radius: int = 
     >>> img = 100 * np.exp(0.02 * xx + 0.15 * blob)  # attenuation: multiplicative
     >>> np.round(fit_blob_centre(img, (20, 20)), 2).tolist()
     [20.3, 19.6]
+    >>> wide = 100 * np.exp(0.02 * xx + 0.15 * np.exp(-((xx - 21.4) ** 2 + (yy - 19.6) ** 2)
+    ...                                                 / 50.0))  # sigma 5 px
+    >>> np.round(fit_blob_centre(wide, (19, 20), 3.0, 15, fit_sigma=True), 1).tolist()
+    [21.4, 19.6]
     """
     pixel = np.asarray(pixel, dtype=np.float64)
     h, w = image.shape
@@ -174,21 +184,100 @@ def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0, radius: int = 
     s2 = sigma * sigma
     params = None
     for _ in range(iterations):
-        g = np.exp(-((u - u0) ** 2 + (v - v0) ** 2) / (2 * s2))
+        r2 = (u - u0) ** 2 + (v - v0) ** 2
+        g = np.exp(-r2 / (2 * s2))
         design = np.stack([np.ones_like(u), u, v, g], axis=1)
         lin = np.linalg.lstsq(design, win, rcond=None)[0]
         amp = lin[3]
         if amp <= 0:
             return pixel
-        # Linearise in the centre too: d model / d u0 = A g (u - u0) / s2.
-        jac = np.concatenate([design, (amp * g * (u - u0) / s2)[:, None],
-                              (amp * g * (v - v0) / s2)[:, None]], axis=1)
+        # Linearise in the centre too: d model / d u0 = A g (u - u0) / s2 (and in log s2).
+        extra = [amp * g * (u - u0) / s2, amp * g * (v - v0) / s2]
+        if fit_sigma:
+            extra.append(amp * g * r2 / (2 * s2))
+        jac = np.concatenate([design, np.stack(extra, axis=1)], axis=1)
         resid = win - design @ lin
         step = np.linalg.lstsq(jac, resid, rcond=None)[0]
+        # Damped: at most half a blob width per iteration (large windows on curved
+        # backgrounds otherwise throw the first Gauss-Newton step out of the blob).
+        move = np.hypot(step[4], step[5])
+        if move > 0.5 * np.sqrt(s2):
+            step[4:6] *= 0.5 * np.sqrt(s2) / move
         u0, v0 = u0 + step[4], v0 + step[5]
+        if fit_sigma:
+            s2 = float(np.clip(s2 * np.exp(np.clip(step[6], -0.5, 0.5)), 0.5, radius ** 2))
         params = (u0, v0)
-        if abs(step[4]) < 1e-4 and abs(step[5]) < 1e-4:
+        if abs(step[4]) < 1e-3 and abs(step[5]) < 1e-3:
             break
-    if params is None or not np.isfinite(params).all() or np.hypot(*params) > 3.0:
+    if params is None or not np.isfinite(params).all() or \
+            np.hypot(*params) > max(3.0, radius / 2):
         return pixel
     return np.array([gx + u0, gy + v0])
+
+
+def scale_space_centre(image: np.ndarray, pixel, sigmas, search_px: float = 6.0
+                       ) -> tuple[np.ndarray, float]:
+    """The strongest blob near ``pixel`` over scales, and its scale: the flaw's own size.
+
+    The Hessian blob response (:func:`epiray.inspection.potential.blob_response`) is
+    computed on a patch at every scale; the largest scale-normalised response within
+    ``search_px`` of ``pixel`` wins, refined to sub-pixel by a parabola through its
+    neighbours. Second derivatives ignore the background's slope, and at the flaw's own
+    scale its flanks do not make peaks of their own, so a large flaw on a gradient is
+    centred better than by the fine-scale response peak.
+
+    Parameters
+    ----------
+    image : ndarray, (H, W)
+    pixel : array_like, (2,)
+        Start ``(x, y)``, px.
+    sigmas : sequence of float
+        Scales, px.
+    search_px : float
+
+    Returns
+    -------
+    centre : ndarray, (2,)
+    sigma : float
+        The winning scale (``pixel`` and the first scale when no blob is found).
+
+    Examples
+    --------
+    >>> yy, xx = np.mgrid[:80, :80]
+    >>> img = 100 * np.exp(0.01 * xx + 0.1 * np.exp(-((xx - 41.3) ** 2 + (yy - 38.0) ** 2)
+    ...                                             / 32.0))
+    >>> c, s = scale_space_centre(img, (43, 36), (1.5, 2.5, 4.0, 6.0))
+    >>> np.round(c, 1).tolist(), s
+    ([41.3, 38.0], 4.0)
+    """
+    from .potential import blob_response
+
+    pixel = np.asarray(pixel, dtype=np.float64)
+    h, w = image.shape
+    half = int(3 * max(sigmas) + search_px + 2)
+    gx, gy = int(round(pixel[0])), int(round(pixel[1]))
+    x0, x1, y0, y1 = max(gx - half, 0), min(gx + half + 1, w), max(gy - half, 0), \
+        min(gy + half + 1, h)
+    patch = np.asarray(image[y0:y1, x0:x1])
+    if patch.size == 0:
+        return pixel, float(sigmas[0])
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    near = (xx - pixel[0]) ** 2 + (yy - pixel[1]) ** 2 <= search_px ** 2
+    best, best_sigma, best_map = -1.0, float(sigmas[0]), None
+    for sigma in sigmas:
+        r = np.where(near, blob_response(patch, sigma), -1.0)
+        if r.max() > best:
+            best, best_sigma, best_map = float(r.max()), float(sigma), r
+    if best <= 0:
+        return pixel, float(sigmas[0])
+    py, px = np.unravel_index(int(np.argmax(best_map)), best_map.shape)
+    if not (0 < py < best_map.shape[0] - 1 and 0 < px < best_map.shape[1] - 1):
+        return np.array([x0 + px, y0 + py], dtype=np.float64), best_sigma
+    r = best_map
+    offsets = []
+    for lo, mid, hi in ((r[py, px - 1], r[py, px], r[py, px + 1]),
+                        (r[py - 1, px], r[py, px], r[py + 1, px])):
+        curve = lo - 2 * mid + hi
+        offsets.append(float(np.clip(0.5 * (lo - hi) / curve, -1, 1)) if curve < 0 else 0.0)
+    return np.array([x0 + px + offsets[0], y0 + py + offsets[1]]), best_sigma
+

@@ -32,6 +32,17 @@ class InspectionParameters:
     local_window_px : int
         Side of the window whose mean response normalises the response (px): a flaw must stand
         out from its own neighbourhood, which damps textured regions and edges.
+    local_window_sigmas : float
+        The window is at least this many times the scale (px per px of sigma), so that a
+        large flaw does not fill the window it is compared with.
+    response_floor : float
+        Added to the local mean, as a fraction of the frame's mean response, before
+        dividing: where the neighbourhood is flat (noise only) a tiny local mean must not
+        turn noise into strong responses.
+    scale_quantile : float
+        Each scale's response is divided by this quantile of it over the casting before
+        the scales are combined (0: not), so that every scale has the same false-alarm
+        rate and adding large scales for large flaws does not let fine noise win.
     tolerance_px : int
         Half-side of the square in which the response is maximised when sampled at a projected
         point (px): absorbs calibration error (about a pixel on C0001).
@@ -82,7 +93,16 @@ class InspectionParameters:
         Accepted tracks whose detections are closer than this (median over shared views, px)
         are one flaw (a large flaw holds several maxima).
     fit_sigma_px : float
-        Scale of the Gaussian fitted to each final detection for its sub-pixel centre, px.
+        Smallest scale of the Gaussian fitted to each final detection for its sub-pixel
+        centre, px (the flaw's own scale, see ``centre_sigmas_px``, when larger).
+    centre_sigmas_px : tuple of float
+        Scales searched for each accepted detection's own size before its final centre is
+        fitted (px; empty: a Gaussian of ``fit_sigma_px`` at the detected peak).
+    centre_search_px : float
+        How far from the detected peak that scale's blob may lie, px.
+    robust_px : float
+        Scale of the Cauchy weights of the final triangulation, px: views whose centre is
+        off by much more (pulled by a neighbouring edge) count little.
     symmetry_order : int
         Knowledge of the part: it repeats every ``360 / symmetry_order`` degrees about the
         casting z axis (a 5-spoke wheel: 5). A track whose symmetric copies show evidence too
@@ -96,6 +116,9 @@ class InspectionParameters:
     mask_erosion_px: int = 5
     sigmas_px: tuple = (1.5, 2.5)
     local_window_px: int = 61
+    local_window_sigmas: float = 0.0
+    response_floor: float = 0.05
+    scale_quantile: float = 0.0
     tolerance_px: int = 2
     single_evidence: float = 2.5
     seed_evidence: float = 1.0
@@ -116,6 +139,9 @@ class InspectionParameters:
     duplicate_px: float = 8.0
     merge_px: float = 16.0
     fit_sigma_px: float = 2.0
+    centre_sigmas_px: tuple = ()
+    centre_search_px: float = 6.0
+    robust_px: float = 1.0
     symmetry_order: int = 0
     symmetry_ratio: float = 0.5
 

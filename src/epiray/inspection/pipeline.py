@@ -207,7 +207,7 @@ def _collect(model, poses, order: Sequence[int], images, tracks: list[Track],
         position, residuals = members[0].position, members[0].residuals
         if len(members) > 1:  # one point for the merged flaw, from the per-view centres
             start, _ = viewset.triangulate(views, pixels)
-            position, residuals = viewset.refine(views, pixels, start)
+            position, residuals = viewset.robust_refine(views, pixels, start, params.robust_px)
         rms = float(np.sqrt(np.nanmean(residuals ** 2)))
         flaws.append(Flaw(0, position, [order[k] for k in views], pixels,
                           np.array(boxes).reshape(-1, 4), rms,

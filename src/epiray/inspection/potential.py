@@ -192,7 +192,16 @@ def analyse_frame(image: np.ndarray, params: InspectionParameters | None = None
     for sigma in params.sigmas_px:  # the best of a few scales: flaws differ in size
         raw = blob_response(image, sigma, log_image=log_image)
         floor = float(raw[mask].mean()) if mask.any() else 1.0
-        normalised = raw / (cv2.blur(raw, (window, window)) + np.float32(0.05 * floor + 1e-6))
+        # The neighbourhood grows with the scale: a large flaw must not fill its own window.
+        side = max(window, int(params.local_window_sigmas * sigma) | 1)
+        normalised = raw / (cv2.blur(raw, (side, side))
+                            + np.float32(params.response_floor * floor + 1e-6))
+        if params.scale_quantile > 0 and mask.any():
+            # Each scale in units of its own upper quantile over the casting: a large, faint
+            # flaw competes with the large-scale noise, not with the fine-scale noise.
+            sub = normalised[mask][::7]
+            q = float(np.quantile(sub, params.scale_quantile)) if sub.size else 1.0
+            normalised = normalised / np.float32(max(q, 1e-6))
         response = normalised if response is None else np.maximum(response, normalised)
     response[~mask] = 0.0
     size = 2 * int(params.tolerance_px) + 1

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .features import fit_blob_centre
+from .features import fit_blob_centre, scale_space_centre
 from .matching import Hypotheses
 from .parameters import InspectionParameters
 from .potential import FrameEvidence
@@ -335,12 +335,24 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
         if track.accepted:
             track.pixels = np.array([_precise_centre(frames[k], x)
                                      for k, x in zip(track.views, track.pixels, strict=True)])
-            if images is not None:
+            if images is not None and params.centre_sigmas_px:
+                # The flaw's own scale (the strongest blob over scales near the detection,
+                # median over the track) sets the Gaussian fitted for the final centre: a
+                # small fixed one on a large flaw is pulled by the background's gradient.
+                found = [scale_space_centre(images[k], x, params.centre_sigmas_px,
+                                            params.centre_search_px)
+                         for k, x in zip(track.views, track.pixels, strict=True)]
+                sigma = max(params.fit_sigma_px, float(np.median([f[1] for f in found])))
+                window = int(np.clip(np.ceil(2.5 * sigma), 7, 20))
+                track.pixels = np.array([fit_blob_centre(images[k], f[0], sigma, window)
+                                         for k, f in zip(track.views, found, strict=True)])
+            elif images is not None:
                 track.pixels = np.array([fit_blob_centre(images[k], x, params.fit_sigma_px)
                                          for k, x in zip(track.views, track.pixels,
                                                          strict=True)])
             start, _ = views.triangulate(track.views, track.pixels)
-            track.position, track.residuals = views.refine(track.views, track.pixels, start)
+            track.position, track.residuals = views.robust_refine(track.views, track.pixels,
+                                                                  start, params.robust_px)
     return tracks
 
 

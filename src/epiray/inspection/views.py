@@ -100,7 +100,8 @@ class ViewSet:
         return points, residuals
 
     def refine(self, views: np.ndarray, pixels: np.ndarray, start: np.ndarray,
-               iterations: int = 6) -> tuple[np.ndarray, np.ndarray]:
+               iterations: int = 6, weights: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
         """Minimise the pixel reprojection error of one point through the full model.
 
         Gauss-Newton from ``start`` with a central-difference Jacobian (all evaluations in
@@ -113,6 +114,8 @@ class ViewSet:
         start : ndarray, (3,)
             Initial point, mm (e.g. from :meth:`triangulate`).
         iterations : int
+        weights : ndarray, (V,), optional
+            Weight of each view's squared residual (default 1).
 
         Returns
         -------
@@ -120,6 +123,8 @@ class ViewSet:
         residuals : ndarray, (V,), px
         """
         views = np.asarray(views, int)
+        root = np.ones(len(views)) if weights is None else np.sqrt(np.asarray(weights, float))
+        root = np.repeat(root, 2)
         target = np.asarray(pixels, dtype=np.float64)
         point = np.asarray(start, dtype=np.float64).copy()
         step = 1e-3  # mm
@@ -131,9 +136,39 @@ class ViewSet:
             ok = np.isfinite(r) & np.isfinite(jac).all(axis=1)
             if ok.sum() < 3:
                 break
-            delta = np.linalg.lstsq(jac[ok], -r[ok], rcond=None)[0]
+            delta = np.linalg.lstsq(jac[ok] * root[ok, None], -r[ok] * root[ok], rcond=None)[0]
             point += delta
             if np.abs(delta).max() < 1e-6:
                 break
         residuals = np.linalg.norm(self.project(point[None], views)[:, 0] - target, axis=1)
+        return point, residuals
+
+    def robust_refine(self, views: np.ndarray, pixels: np.ndarray, start: np.ndarray,
+                      scale_px: float = 1.0, rounds: int = 10
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`refine` with Cauchy weights ``1 / (1 + (r / scale_px)^2)`` (IRLS).
+
+        Depth is weakly determined when the rotation axis is nearly parallel to the beam, so
+        a few views whose centre is pulled off by a neighbouring edge would shift the point
+        by millimetres under plain least squares; the robust weights let the consistent
+        majority of the views decide.
+
+        Examples
+        --------
+        >>> from epiray import HyperbolicModel
+        >>> model = HyperbolicModel.c0001()
+        >>> poses = [Pose.from_manipulator(1.27, 88, 510, 0.032, 0, 0.09 * k) for k in range(8)]
+        >>> views = ViewSet(model, poses)
+        >>> truth = np.array([-40.0, 10.0, -15.0])
+        >>> x = views.project(truth[None])[:, 0]
+        >>> x[:2] += 4.0  # two views pulled off by 5.7 px
+        >>> plain, _ = views.refine(np.arange(8), x, truth + 2.0)
+        >>> robust, _ = views.robust_refine(np.arange(8), x, truth + 2.0)
+        >>> [round(float(np.linalg.norm(p - truth)), 1) for p in (plain, robust)]
+        [8.7, 1.1]
+        """
+        point, residuals = self.refine(views, pixels, start)
+        for _ in range(rounds):
+            weights = 1.0 / (1.0 + (np.nan_to_num(residuals, nan=1e3) / scale_px) ** 2)
+            point, residuals = self.refine(views, pixels, point, weights=weights)
         return point, residuals

@@ -32,8 +32,15 @@ class Flaw:
 
     @property
     def position_mm(self) -> np.ndarray:
-        """Reference 3-D position (the first void's centre), (3,) mm."""
-        return self.voids[0].centre
+        """The flaw's centre: the volume-weighted centroid of its voids, (3,) mm.
+
+        The missing material is what the images show, so this is the point whose projection
+        is the centroid of the flaw's image (for a pore: its centre; for a shrinkage cluster
+        not its first void, which may sit millimetres off the cluster's middle).
+        """
+        volume = np.array([np.prod(v.semi_axes) for v in self.voids])
+        centres = np.array([v.centre for v in self.voids])
+        return (volume[:, None] * centres).sum(axis=0) / volume.sum()
 
     @property
     def size_mm(self) -> np.ndarray:
@@ -79,6 +86,43 @@ def visible(model: ProjectionModel, pose: Pose, points: np.ndarray, image_size,
             cx, cy = detector.fov_centre_px or ((w - 1) / 2, (h - 1) / 2)
             ok &= np.hypot(x - cx, y - cy) <= detector.fov_radius_px - margin_px
     return ok
+
+
+def flaw_contrast(flaw: Flaw, part: Phantom, model: ProjectionModel, poses: Sequence[Pose],
+                  detector: Detector, spectrum) -> tuple[np.ndarray, np.ndarray]:
+    """Expected grey-level contrast of a flaw's centre in each view, and the pixel noise there.
+
+    Along the beam through the flaw's centre: the grey value of the metal without the flaw
+    minus with it, through the detector's grey scale (``dark + (white - dark) T ** gamma``,
+    8-bit units; blur, glare and the field of view's fall-off are left out). The noise is
+    the quantum noise of that pixel after the intensifier's blur (a Gaussian of sigma ``s``
+    averages about ``4 pi s^2`` pixels) and the read noise.
+
+    Returns
+    -------
+    contrast : ndarray, (V,)
+        Grey levels (8-bit scale), > 0 for a void.
+    noise : ndarray, (V,)
+        Standard deviation of one pixel there, grey levels.
+    """
+    from .physics import transmission
+
+    centre = flaw.position_mm
+    contrast, noise = np.zeros(len(poses)), np.zeros(len(poses))
+    for k, pose in enumerate(poses):
+        source = model.view_pose(pose).source_in_casting
+        d = (centre - source) / np.linalg.norm(centre - source)
+        length = float(part.path_lengths(source, d[None])[0])
+        chord = sum(float(v.chords(source, d[None])[0]) for v in flaw.voids)
+        t_metal, t_flaw = transmission(np.array([length, max(length - chord, 0.0)]),
+                                       part.material, spectrum)
+        span, g = detector.white - detector.dark, detector.gamma
+        contrast[k] = span * (t_flaw ** g - t_metal ** g)
+        photons = detector.photons_per_pixel * t_metal * 4 * np.pi * max(
+            detector.intensifier_sigma_px, 0.5) ** 2
+        relative = 1.0 / np.sqrt(photons) if np.isfinite(photons) and photons > 0 else 0.0
+        noise[k] = np.hypot(span * g * t_metal ** g * relative, detector.read_noise)
+    return contrast, noise
 
 
 def truth_boxes(flaws: Sequence[Flaw], model: ProjectionModel, poses: dict[int, Pose],
@@ -167,6 +211,8 @@ def random_flaws(part: Phantom, n: int, rng: np.random.Generator, *,
                                           size_mm=(max(lo_size, 0.4 * size) * 0.4,
                                                    max(lo_size, 0.4 * size)))
                 kind = "shrinkage"
+                if Flaw(0, tuple(voids)).size_mm.max() < lo_size:
+                    continue  # a cluster that came out smaller than the sizes asked for
             else:
                 voids = [gas_pore(centre, size, rng, flaw_id)]
                 kind = "pore"

@@ -30,8 +30,9 @@ from ..io.images import write_image
 from .detector import Detector
 from .flaws import FlawedPhantom
 from .phantom import Phantom
-from .placement import Flaw, random_flaws, truth_boxes
-from .render import DEFAULT_IMAGE_SIZE, check_pose, render
+from .physics import Spectrum
+from .placement import Flaw, flaw_contrast, random_flaws, truth_boxes, visible
+from .render import DEFAULT_IMAGE_SIZE, check_pose, default_spectrum, render
 from .wheel import Wheel
 
 # C0001's manipulator: the wheel 510 mm from the source, offset 88 mm, tilted 1.8 degrees.
@@ -114,7 +115,8 @@ def simulate_sequence(out_dir, part: Phantom, poses: Sequence[Pose], *,
                       name: str = "S0001", image_size=DEFAULT_IMAGE_SIZE,
                       detector: Detector | None = None, spectrum=None, energy_kev=None,
                       seed: int = 0, overwrite: bool = False,
-                      progress: Progress | None = None) -> SimulatedSeries:
+                      progress: Progress | None = None,
+                      extra_files: dict[str, str] | None = None) -> SimulatedSeries:
     """Render a part with flaws in a list of poses and write a GDXray-layout series.
 
     Parameters
@@ -137,6 +139,8 @@ def simulate_sequence(out_dir, part: Phantom, poses: Sequence[Pose], *,
         Noise seed (each frame draws from its own stream).
     progress : callable, optional
         ``progress(done, total)`` after each frame.
+    extra_files : dict, optional
+        File name -> text, written into the series folder too (e.g. ``casting_volume.json``).
 
     Returns
     -------
@@ -174,6 +178,8 @@ def simulate_sequence(out_dir, part: Phantom, poses: Sequence[Pose], *,
         write_manipulator_positions(tmp / POSES_FILE, list(frames.values()))
         write_ground_truth(tmp / TRUTH_FILE, boxes)
         write_flaws(tmp / FLAWS_FILE, [f.to_record(flaw_frames[f.flaw_id]) for f in flaws])
+        for file_name, text in (extra_files or {}).items():
+            (tmp / file_name).write_text(text)
         finish_output(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -186,6 +192,7 @@ def simulate_wheel_sequence(out_dir, *, n_frames: int = 12, step_deg: float = 5.
                             model: HyperbolicModel | None = None, wheel: Wheel | None = None,
                             poses: Sequence[Pose] | None = None, size_mm=(1.0, 8.0),
                             shrinkage_fraction: float = 0.25, name: str = "S0001",
+                            min_views: int = 5, min_contrast: float = 3.0,
                             **kwargs) -> SimulatedSeries:
     """Simulate a wheel rotating in steps, as in C0001, with random flaws of known truth.
 
@@ -197,7 +204,10 @@ def simulate_wheel_sequence(out_dir, *, n_frames: int = 12, step_deg: float = 5.
         Rotation about the wheel axis: ``n_frames`` frames ``step_deg`` apart (ignored when
         ``poses`` is given).
     n_flaws : int
-        Flaws placed at random inside the metal, each visible in at least 3 frames.
+        Flaws placed at random inside the metal, each *visible* in at least ``min_views``
+        frames: its centre in the field of view and its expected contrast at least
+        ``min_contrast`` grey levels (8-bit scale) and three times the pixel noise there
+        (:func:`~epiray.simulation.placement.flaw_contrast`).
     seed : int
         Seeds the flaws and the noise.
     model, wheel, poses : optional
@@ -206,6 +216,10 @@ def simulate_wheel_sequence(out_dir, *, n_frames: int = 12, step_deg: float = 5.
         Range of flaw sizes, mm.
     shrinkage_fraction : float
         Fraction of flaws that are shrinkage clusters.
+    min_views : int
+        Frames in which each flaw must be visible.
+    min_contrast : float
+        Smallest expected contrast of a visible flaw, grey levels (8-bit scale).
     **kwargs
         Passed to :func:`simulate_sequence` (detector, spectrum, image_size, overwrite,
         progress ...).
@@ -226,9 +240,49 @@ def simulate_wheel_sequence(out_dir, *, n_frames: int = 12, step_deg: float = 5.
     wheel = Wheel() if wheel is None else wheel
     poses = rotation_poses(n_frames, step_deg) if poses is None else list(poses)
     rng = np.random.default_rng(seed)
-    flaws = random_flaws(wheel, n_flaws, rng, model=model, poses=poses,
-                         image_size=kwargs.get("image_size", DEFAULT_IMAGE_SIZE),
-                         detector=kwargs.get("detector") or Detector(), size_mm=size_mm,
-                         shrinkage_fraction=shrinkage_fraction)
+    detector = kwargs.get("detector") or Detector()
+    spectrum = kwargs.get("spectrum")
+    if spectrum is None:
+        spectrum = (Spectrum.monochromatic(kwargs["energy_kev"])
+                    if kwargs.get("energy_kev") is not None else default_spectrum())
+    image_size = kwargs.get("image_size", DEFAULT_IMAGE_SIZE)
+    needed = min(min_views, len(poses))
+
+    def shows(voids) -> bool:
+        flaw = Flaw(0, tuple(voids))
+        seen = [p for p in poses
+                if visible(model, p, flaw.position_mm[None], image_size, detector)[0]]
+        contrast, noise = flaw_contrast(flaw, wheel, model, seen, detector, spectrum)
+        return int(((contrast >= min_contrast) & (contrast >= 3 * noise)).sum()) >= needed
+
+    flaws = random_flaws(wheel, n_flaws, rng, model=model, poses=poses, image_size=image_size,
+                         detector=detector, size_mm=size_mm,
+                         shrinkage_fraction=shrinkage_fraction, min_views=min_views,
+                         accept=shows)
     return simulate_sequence(out_dir, wheel, poses, model=model, flaws=flaws, name=name,
-                             seed=seed, **kwargs)
+                             seed=seed, extra_files={VOLUME_FILE: wheel_volume_json(wheel)},
+                             **kwargs)
+
+
+VOLUME_FILE = "casting_volume.json"
+
+
+def wheel_volume_json(wheel: Wheel) -> str:
+    """The ``casting_volume.json`` of a simulated wheel: its bounding cylinder and symmetry.
+
+    The inspection reads it (:func:`epiray.inspection.series.series_volume`): flaws must lie
+    in the cylinder, and a track that repeats every ``360 / symmetry_order`` degrees is a
+    structure of the part (the spokes), not a flaw.
+
+    Examples
+    --------
+    >>> import json
+    >>> json.loads(wheel_volume_json(Wheel()))["symmetry_order"]
+    5
+    """
+    import json
+
+    low, high = wheel.bounds
+    return json.dumps({"cylinder": {"radius": float(high[0]), "z_min": float(low[2]),
+                                    "z_max": float(high[2])},
+                       "symmetry_order": int(wheel.n_spokes)}) + "\n"

@@ -87,7 +87,8 @@ def superimpose_flaws(series, out_dir, n_flaws: int = 5, seed: int = 0, *,
                       energy_kev: float | None = None, gamma: float = 0.5,
                       dark: float | None = None, region=None, metal_fraction: float = 0.8,
                       shrinkage_fraction: float = 0.25, fov: Detector | None = None,
-                      name: str | None = None,
+                      name: str | None = None, min_views: int = 5,
+                      min_contrast: float = 3.0,
                       overwrite: bool = False, progress=None) -> SimulatedSeries:
     """Add synthetic 3-D flaws to a real GDXray series and write it as a new series.
 
@@ -120,6 +121,11 @@ def superimpose_flaws(series, out_dir, n_flaws: int = 5, seed: int = 0, *,
         Its field of view decides where a flaw is visible (default: C0001's, ``Detector()``).
     name : str, optional
         Series name of the output images (default: the input's).
+    min_views, min_contrast :
+        A random flaw must show in at least ``min_views`` frames (the multiple-view
+        inspection's minimum) with an expected contrast of at least ``min_contrast`` grey
+        levels at its centre (``(g - dark) (exp(gamma mu l) - 1)``, ``g`` the median grey of
+        its box, ``l`` the chord through its centre): flaws nobody could see are not placed.
 
     Returns
     -------
@@ -157,6 +163,19 @@ def superimpose_flaws(series, out_dir, n_flaws: int = 5, seed: int = 0, *,
                 return False, frame
         return bool(seen[candidate.flaw_id]), None
 
+    def shows(candidate: Flaw) -> bool:
+        boxes, seen = truth_boxes([candidate], model, poses, size, fov)
+        visible = 0
+        for frame in seen[candidate.flaw_id]:
+            box = boxes[frame][0].astype(int)
+            grey = float(np.median(images[frame][box[1]:box[3] + 1, box[0]:box[2] + 1]))
+            source = model.view_pose(poses[frame]).source_in_casting
+            d = candidate.position_mm - source
+            d = d / np.linalg.norm(d)
+            chord = sum(float(v.chords(source, d[None])[0]) for v in candidate.voids)
+            visible += (grey - dark) * np.expm1(gamma * mu_per_mm * chord) >= min_contrast
+        return visible >= min(min_views, len(frames))
+
     start = 1
     if flaws is None:
         rng = np.random.default_rng(seed)
@@ -164,7 +183,9 @@ def superimpose_flaws(series, out_dir, n_flaws: int = 5, seed: int = 0, *,
         flaws = random_flaws(
             region, n_flaws, rng, model=model, poses=list(poses.values()), image_size=size,
             detector=fov, size_mm=size_mm, shrinkage_fraction=shrinkage_fraction, start_id=start,
-            accept=lambda voids: on_metal(Flaw(0, tuple(voids)))[0])
+            min_views=min_views,
+            accept=lambda voids: on_metal(Flaw(0, tuple(voids)))[0] and shows(
+                Flaw(0, tuple(voids))))
     else:
         region = AnnulusRegion() if region is None else region
         for flaw in flaws:

@@ -1,0 +1,170 @@
+"""The inspection on simulated wheel sequences and on C0001 with superimposed synthetic flaws.
+
+Each sequence is rendered (or superimposed) once per module. The figures asserted are the
+measured ones (see the report of issue 5), with a small margin.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from epiray import load_gdxray
+from epiray.geometry import HyperbolicModel
+from epiray.inspection import evaluate_boxes, inspect_series
+from epiray.inspection.evaluation import box_matches, evaluate_flaws
+from epiray.inspection.ground_truth import link_ground_truth
+from epiray.inspection.parameters import InspectionParameters
+from epiray.inspection.series import VOLUME_FILE, part_symmetry, series_volume
+from epiray.inspection.views import ViewSet
+from epiray.io.flaws import read_flaws
+from epiray.simulation import (
+    Detector,
+    Wheel,
+    default_spectrum,
+    render,
+    rotation_poses,
+    shrinkage_cluster,
+    simulate_wheel_sequence,
+    superimpose_flaws,
+)
+from epiray.simulation.flaws import FlawedPhantom
+from epiray.simulation.placement import Flaw, flaw_contrast, random_flaws
+from epiray.simulation.sequence import wheel_volume_json
+from epiray.simulation.superimpose import AnnulusRegion, void_length_patch
+
+# -- ground truth of simulated flaws ----------------------------------------------------------
+
+def test_cluster_position_is_where_its_image_centroid_projects_from():
+    # The chord-length image of a shrinkage cluster (what the images show) has its centroid
+    # at the projection of the volume-weighted centre, not at the first void's centre.
+    rng = np.random.default_rng(3)
+    model = HyperbolicModel.c0001()
+    pose = rotation_poses(1)[0]
+    flaw = Flaw(1, tuple(shrinkage_cluster([-60.0, -40.0, -20.0], 5.0, rng, 1)), "shrinkage")
+    box = flaw.box(model, pose, (768, 572))
+    rows, cols, length = void_length_patch(flaw, model, pose, box, (768, 572), pad=3)
+    yy, xx = np.mgrid[rows, cols]
+    centroid = np.array([(xx * length).sum(), (yy * length).sum()]) / length.sum()
+    at_centre = model.project(flaw.position_mm[None], pose)[0]
+    at_first = model.project(flaw.voids[0].centre[None], pose)[0]
+    assert np.linalg.norm(at_centre - centroid) < 0.3  # px (perspective: not exactly 0)
+    assert np.linalg.norm(at_first - centroid) > 1.0
+
+
+def test_shrinkage_clusters_are_at_least_the_smallest_size_asked_for():
+    rng = np.random.default_rng(0)
+    flaws = random_flaws(AnnulusRegion(), 12, rng, size_mm=(2.0, 3.0), shrinkage_fraction=1.0)
+    assert all(f.size_mm.max() >= 2.0 for f in flaws)
+
+
+def test_flaw_contrast_matches_the_rendered_difference():
+    # Predicted grey-level contrast at a flaw's centre vs. the noise-free renders of the
+    # wheel with and without it (blur spreads a small flaw: the render shows a bit less).
+    wheel, model, detector = Wheel(), HyperbolicModel.c0001(), Detector()
+    pose = rotation_poses(1)[0]
+    flaw = Flaw(1, tuple(random_flaws(wheel, 1, np.random.default_rng(5), model=model,
+                                      poses=[pose], detector=detector, size_mm=(5.0, 6.0),
+                                      shrinkage_fraction=0.0)[0].voids))
+    contrast, noise = flaw_contrast(flaw, wheel, model, [pose], detector, default_spectrum())
+    plain = render(model, wheel, pose, detector=detector, noise=False).astype(float)
+    flawed = render(model, FlawedPhantom(wheel, flaw.voids), pose, detector=detector,
+                    noise=False).astype(float)
+    x, y = np.rint(model.project(flaw.position_mm[None], pose)[0]).astype(int)
+    seen = (flawed - plain)[y - 1:y + 2, x - 1:x + 2].max()
+    assert contrast[0] > 0 and noise[0] > 0
+    assert 0.6 * contrast[0] - 1.0 <= seen <= 1.1 * contrast[0] + 1.0
+
+
+# -- a simulated wheel sequence ---------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def wheel_series(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sim") / "S0001"
+    sim = simulate_wheel_sequence(out, n_frames=18, step_deg=10.0, n_flaws=6, seed=0,
+                                  size_mm=(2.0, 8.0))
+    series = load_gdxray(out)
+    result, _, source = inspect_series(series)
+    return sim, series, result, source
+
+
+def test_simulated_series_carries_its_casting_volume_and_symmetry(wheel_series):
+    sim, series, result, source = wheel_series
+    data = json.loads((sim.path / VOLUME_FILE).read_text())
+    assert data == json.loads(wheel_volume_json(Wheel()))
+    assert source.endswith(VOLUME_FILE) and part_symmetry(series) == 5
+    volume, _ = series_volume(series)
+    assert volume.radius == Wheel().flange_radius
+    assert result.parameters.symmetry_order == 5
+
+
+def test_simulated_flaws_are_visible_where_they_are_placed(wheel_series):
+    sim, series, _, _ = wheel_series
+    records = read_flaws(sim.path / "flaws.json")
+    assert len(records) == 6
+    assert all(len(r["frames"]) >= 5 and max(r["size_mm"]) >= 2.0 for r in records)
+
+
+def test_simulated_sequence_reports_no_structure_as_a_flaw(wheel_series):
+    # The spoke pockets' corners track as well as flaws; the part's symmetry rejects them.
+    sim, series, result, _ = wheel_series
+    truth = np.array([r["position_mm"] for r in read_flaws(sim.path / "flaws.json")])
+    found = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
+    scores = evaluate_flaws(found, truth)
+    # Measured: 2 of 6 flaws found (0.2 and 0.7 mm off), nothing else reported.
+    assert scores.found >= 2 and scores.flaws == scores.correct
+    assert all(e < 1.0 for e in scores.errors_mm)
+    # Without the part's symmetry the pockets' corners are reported (10 of them).
+    plain, _, _ = inspect_series(series, InspectionParameters(symmetry_order=1))
+    wrong = evaluate_flaws(np.array([f.position_mm for f in plain.flaws]), truth)
+    assert wrong.flaws - wrong.correct >= 5
+
+
+# -- C0001 with superimposed flaws ------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def superimposed(c0001, tmp_path_factory):
+    out = tmp_path_factory.mktemp("sup") / "C0001"
+    sim = superimpose_flaws(c0001, out, n_flaws=6, seed=0, size_mm=(2.0, 6.0))
+    series = load_gdxray(out)
+    result, _, _ = inspect_series(series)
+    return sim, series, result
+
+
+def test_superimposed_flaws_are_placed_visibly(superimposed):
+    sim, _, _ = superimposed
+    assert len(sim.flaws) == 6
+    records = read_flaws(sim.path / "flaws.json")
+    assert all(len(r["frames"]) >= 5 for r in records)
+
+
+def test_superimposed_c0001_box_level(superimposed):
+    _, series, result = superimposed
+    truth = {f: series.ground_truth(f) for f in series.frames}
+    s = evaluate_boxes(result.detections, truth)
+    # Measured (seed 0): recall 0.898, precision 0.981.
+    assert s.recall >= 0.87 and s.precision >= 0.97
+
+
+def test_superimposed_c0001_flaws_and_3d_error(c0001, superimposed):
+    sim, series, result = superimposed
+    truth = np.array([f.position_mm for f in sim.flaws])
+    found = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
+    scores = evaluate_flaws(found, truth)
+    # Measured (seed 0): 3 of 6 synthetic flaws, 3-D error mean 0.52, max 0.88 mm.
+    assert scores.found >= 3
+    assert np.mean(scores.errors_mm) < 0.8 and max(scores.errors_mm) < 1.2
+    # The six real flaws of C0001 are still found, and every reported flaw follows
+    # ground-truth boxes (real or synthetic) in most of its views.
+    views = ViewSet(series.model, [series.pose(f) for f in result.frames])
+    for flaw in link_ground_truth(c0001):
+        ks = [result.frames.index(f) for f in flaw.frames]
+        gaps = [np.nanmedian(np.linalg.norm(views.project(p[None], ks)[:, 0] - flaw.centres,
+                                            axis=1)) for p in found]
+        assert min(gaps) < 8.0
+    for flaw in result.flaws:
+        hits = [box_matches(b[None], series.ground_truth(f)).any()
+                for f, b in zip(flaw.frames, flaw.boxes, strict=True)]
+        assert np.mean(hits) >= 0.5

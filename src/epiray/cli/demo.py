@@ -19,9 +19,11 @@ def demo_steps(out: Path, gdxray: Path | None) -> list[tuple[str, list[str]]]:
     """The demo's steps: (title, command-line arguments of ``epiray``)."""
     sim, plate = out / "sim_wheel", out / "plate.png"
     steps = [
-        ("simulate a 12-frame wheel sequence with 6 flaws of 2-8 mm",
-         ["simulate", "wheel", "--out", sim, "--frames", "12", "--flaws", "6", "--seed", "0",
-          "--size-min", "2", "--size-max", "8", "--overwrite"]),
+        # Half a turn in 10-degree steps: enough views for the symmetry test of the
+        # 5-spoke wheel (its regular structures track as well as flaws do).
+        ("simulate an 18-frame wheel sequence (10-degree steps) with 6 flaws of 2-8 mm",
+         ["simulate", "wheel", "--out", sim, "--frames", "18", "--step-deg", "10", "--flaws",
+          "6", "--seed", "0", "--size-min", "2", "--size-max", "8", "--overwrite"]),
         ("simulate a calibration plate: L marker, 5 % of holes missing, dust",
          ["simulate", "plate", "-o", plate, "--pitch", "12", "--rows", "21", "--cols", "29",
           "--thickness", "2", "--distance", "800", "--tilt-deg", "1.5", "-1.0", "3.0",
@@ -33,7 +35,7 @@ def demo_steps(out: Path, gdxray: Path | None) -> list[tuple[str, list[str]]]:
         ("seed figure on the built-in example system",
          ["epipolar", "--frames", "3", "5", "-o", out / "epipolar_example.png"]),
         ("seed figure on the simulated sequence",
-         ["epipolar", sim, "--frames", "3", "5", "-o", out / "epipolar_simulated.png"]),
+         ["epipolar", sim, "--frames", "3", "4", "-o", out / "epipolar_simulated.png"]),
         ("inspect the simulated sequence",
          ["inspect", sim, "-o", out / "results_simulated.json",
           "--report", out / "inspection_simulated.html"]),

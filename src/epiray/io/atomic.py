@@ -8,10 +8,11 @@ import tempfile
 from pathlib import Path
 
 
-def _umask() -> int:
+def default_mode(folder: bool = False) -> int:
+    """The permissions a new file (or folder) gets from the process's umask."""
     mask = os.umask(0)
     os.umask(mask)
-    return mask
+    return (0o777 if folder else 0o666) & ~mask
 
 
 @contextlib.contextmanager
@@ -43,7 +44,7 @@ def atomic_output(path):
     os.close(fd)
     tmp = Path(tmp)
     try:
-        os.chmod(tmp, 0o666 & ~_umask())
+        os.chmod(tmp, default_mode())
         yield tmp
         os.replace(tmp, path)
     finally:

@@ -8,6 +8,7 @@ run never leaves a half-written series under the requested name.
 
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 from collections.abc import Callable, Sequence
@@ -17,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry import HyperbolicModel, Pose
+from ..io.atomic import default_mode
 from ..io.flaws import FLAWS_FILE, write_flaws
 from ..io.gdxray import (
     MODEL_FILE,
@@ -100,6 +102,7 @@ def prepare_output(out_dir, overwrite: bool) -> tuple[Path, Path]:
             raise OSError(f"{out}: not empty and not a series folder; refusing to replace it")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    os.chmod(tmp, default_mode(folder=True))  # mkdtemp's folders are private (0700)
     return out, tmp
 
 

@@ -16,11 +16,10 @@ import numpy as np
 
 from ..geometry.hyperbolic import HyperbolicModel
 from ..geometry.pose import Pose
-from .detection import PlateDetectionError, detect_holes
+from .detection import PlateDetectionError
 from .hyperbolic_fit import HyperbolicFit, fit_hyperbolic_points
-from .indexing import UNINDEXED, grow_grid
-from .orientation import nominal_plate_pose, orient_grid
-from .pipeline import MIN_HOLES, initial_intrinsics
+from .orientation import nominal_plate_pose
+from .pipeline import index_plate_holes, initial_intrinsics
 from .plate import PlateSpec
 
 
@@ -145,13 +144,7 @@ def observe_plate(image: np.ndarray, pose: Pose, spec: PlateSpec, *,
     ViewObservation
     """
     reference = reference or HyperbolicModel.c0001()
-    holes = detect_holes(image, polarity=polarity)
-    if len(holes) < MIN_HOLES:
-        raise PlateDetectionError(f"too few holes: {len(holes)} found, at least {MIN_HOLES} "
-                                  "are needed")
-    ij, steps = grow_grid(holes.centroids)
-    ij = orient_grid(ij, holes.areas, steps, spec, reference, pose)
-    ok = ij[:, 0] != UNINDEXED
+    holes, ok, ij = index_plate_holes(image, spec, reference, pose, polarity=polarity)
     return ViewObservation(holes.centroids[ok], spec.plate_points(ij[ok]), pose)
 
 

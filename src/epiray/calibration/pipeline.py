@@ -173,6 +173,48 @@ def determined_combinations(fit: HyperbolicFit) -> dict:
     return out
 
 
+def index_plate_holes(image: np.ndarray, spec: PlateSpec, reference: ProjectionModel,
+                      expected: Pose | float, *, polarity: str = "auto"):
+    """Detect a plate's holes, index the grid and orient it: the shared first step.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W), uint8 or uint16
+    spec : PlateSpec
+    reference : ProjectionModel
+        An approximate model of the system.
+    expected : Pose or float
+        The plate's expected pose, or its distance from the source in mm (see
+        :func:`orient_grid`).
+    polarity : {"auto", "bright", "dark"}
+
+    Returns
+    -------
+    holes : HoleDetections
+        Every detection.
+    ok : ndarray of bool, shape (N,)
+        Detections on the plate's grid.
+    ij : ndarray of int, shape (N, 2)
+        Plate indices (:data:`UNINDEXED` where not ``ok``).
+
+    Raises
+    ------
+    PlateDetectionError
+        With fewer than ``MIN_HOLES`` holes detected, or on the grid.
+    """
+    holes = detect_holes(image, polarity=polarity)
+    if len(holes) < MIN_HOLES:
+        raise PlateDetectionError(f"too few holes: {len(holes)} found, at least {MIN_HOLES} "
+                                  "are needed")
+    ij, steps = grow_grid(holes.centroids)
+    ij = orient_grid(ij, holes.areas, steps, spec, reference, expected)
+    ok = ij[:, 0] != UNINDEXED
+    if ok.sum() < MIN_HOLES:
+        raise PlateDetectionError(f"too few holes on a regular grid: {int(ok.sum())} of "
+                                  f"{len(holes)} detections, at least {MIN_HOLES} needed")
+    return holes, ok, ij
+
+
 def calibrate_plate(image: np.ndarray, spec: PlateSpec, *, model: str = "hyperbolic",
                     source_distance: float = HyperbolicModel.c0001().f,
                     plate_distance: float | None = None,
@@ -229,16 +271,7 @@ def calibrate_plate(image: np.ndarray, spec: PlateSpec, *, model: str = "hyperbo
         raise ValueError(f"model must be one of {MODELS}, got {model!r}")
     reference = reference or HyperbolicModel.c0001()
     distance = plate_distance if plate_distance is not None else 0.9 * source_distance
-    holes = detect_holes(image, polarity=polarity)
-    if len(holes) < MIN_HOLES:
-        raise PlateDetectionError(f"too few holes: {len(holes)} found, at least {MIN_HOLES} "
-                                  "are needed")
-    ij, steps = grow_grid(holes.centroids)
-    ij = orient_grid(ij, holes.areas, steps, spec, reference, distance)
-    ok = ij[:, 0] != UNINDEXED
-    if ok.sum() < MIN_HOLES:
-        raise PlateDetectionError(f"too few holes on a regular grid: {int(ok.sum())} of "
-                                  f"{len(holes)} detections, at least {MIN_HOLES} needed")
+    holes, ok, ij = index_plate_holes(image, spec, reference, distance, polarity=polarity)
     pixels, grid = holes.centroids[ok], ij[ok]
     plate = spec.plate_points(grid)
     start = initial_intrinsics(pixels, plate[:, :2], source_distance, distance, reference)

@@ -8,7 +8,7 @@ import xraydb
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from epiray import LinearModel, Pose
+from epiray import Pose
 from epiray.simulation import (
     ALUMINIUM,
     STEEL,
@@ -25,14 +25,7 @@ from epiray.simulation import (
     transmission,
     transmission_image,
 )
-
-# a pinhole camera: f = 1000 mm, 5 px per mm on the ideal plane, principal point (64, 48)
-PINHOLE = LinearModel(1000.0, np.array([[5.0, 0.0, 64.0], [0.0, 5.0, 48.0], [0.0, 0.0, 1.0]]))
-
-
-def unit(v):
-    v = np.asarray(v, dtype=float)
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+from simulation_helpers import PINHOLE, unit
 
 
 def test_mu_is_xraydbs():

@@ -23,13 +23,7 @@ from epiray.simulation import (
     transmission,
     transmission_image,
 )
-
-PINHOLE = LinearModel(1000.0, np.array([[5.0, 0.0, 64.0], [0.0, 5.0, 48.0], [0.0, 0.0, 1.0]]))
-
-
-def unit(v):
-    v = np.asarray(v, dtype=float)
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+from simulation_helpers import PINHOLE, unit
 
 
 def marked_plate(thickness=3.0):

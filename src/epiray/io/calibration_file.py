@@ -13,6 +13,7 @@ from ..geometry.model import ProjectionModel
 from ..geometry.pose import Pose
 from .atomic import write_text_atomic
 from .gdxray import read_hyperbolic_model, write_hyperbolic_model
+from .json_file import read_json
 
 FORMAT = "epiray-calibration"
 VERSION = 1
@@ -119,14 +120,9 @@ def load_calibration(path) -> Calibration:
     from ..calibration.pipeline import Holes
 
     path = Path(path)
-    if not path.is_file():
-        raise OSError(f"{path}: no such calibration file")
-    if path.suffix.lower() == ".txt":
+    if path.suffix.lower() == ".txt" and path.is_file():
         return Calibration(model=import_hyperbolic_model(path))
-    try:
-        data = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise ValueError(f"{path}: not a JSON calibration file ({error})") from None
+    data = read_json(path, "calibration file")
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise ValueError(f"{path}: not an epiray calibration (missing format {FORMAT!r})")
     try:

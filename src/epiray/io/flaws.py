@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import write_text_atomic
+from .json_file import read_json
 
 FLAWS_FILE = "flaws.json"
 
@@ -52,12 +53,7 @@ def read_flaws(path) -> list[dict]:
         Naming the file and the record when a field is missing or malformed.
     """
     path = Path(path)
-    if not path.is_file():
-        raise OSError(f"{path}: file not found")
-    try:
-        records = json.loads(path.read_text())
-    except json.JSONDecodeError as error:
-        raise ValueError(f"{path}: not valid JSON ({error})") from None
+    records = read_json(path, "flaws file")
     if not isinstance(records, list):
         raise ValueError(f"{path}: expected a JSON list of flaws")
     for k, record in enumerate(records):

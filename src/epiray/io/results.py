@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import write_text_atomic
+from .json_file import read_json
 
 MODES = ("tracked", "single-view")
 
@@ -106,12 +107,7 @@ def read_results(path) -> dict:
         Naming the file and the entry that is malformed.
     """
     path = Path(path)
-    if not path.is_file():
-        raise OSError(f"{path}: file not found")
-    try:
-        document = json.loads(path.read_text())
-    except json.JSONDecodeError as error:
-        raise ValueError(f"{path}: not valid JSON ({error})") from None
+    document = read_json(path, "results file")
     if not isinstance(document, dict) or "detections" not in document:
         raise ValueError(f"{path}: expected an object with 'flaws' and 'detections'")
     document.setdefault("flaws", [])

@@ -1,0 +1,39 @@
+"""Reading the project's JSON files with one clear message per failure."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+def read_json(path, what: str = "JSON file"):
+    """Parse a JSON file, naming the file in every error.
+
+    Parameters
+    ----------
+    path : str or Path
+    what : str
+        What the file should be, for the messages (``"calibration file"``...).
+
+    Raises
+    ------
+    OSError
+        When the file does not exist.
+    ValueError
+        When it is not valid JSON (or not text).
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "a.json"
+    >>> _ = p.write_text('{"a": 1}')
+    >>> read_json(p)
+    {'a': 1}
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise OSError(f"{path}: no such {what}")
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise ValueError(f"{path}: not valid JSON ({error})") from None

@@ -8,26 +8,16 @@ centres against the simulator's truth.
 
 from __future__ import annotations
 
-import time
-
 import cv2
 import numpy as np
 
 from epiray import HyperbolicModel, Pose
 from epiray.calibration import PlateSpec, calibrate_plate, detect_holes, grow_grid
 from epiray.calibration.synthetic import synthetic_plate_image
+from timing import median_time
 
 TRUTH = HyperbolicModel.c0001()
 POSE = Pose.from_manipulator(3.0, -2.0, 800.0, 0.03, -0.02, 0.05)
-
-
-def median_time(fn, repeats=7):
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return float(np.median(times))
 
 
 def speed():

@@ -9,23 +9,12 @@ Prints per-call times (best of several runs) and ratios against OpenCV doing com
 
 from __future__ import annotations
 
-import time
-
 import cv2
 import numpy as np
 
 from epiray import HyperbolicModel, epipolar_distances
 from epiray.geometry.example_system import example_pose
-
-
-def best_time(function, repeat: int = 7) -> float:
-    """Best wall time of ``repeat`` calls, seconds."""
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return min(times)
+from timing import best_time
 
 
 def main() -> None:
@@ -50,9 +39,9 @@ def main() -> None:
           f"({theirs / n * 1e9:6.1f} ns/point)")
     print(f"  ratio epiray / OpenCV               : {ours / theirs:8.2f}x   (target <= 1.5x)")
 
-    ours = best_time(lambda: model.backproject(pixels, pose), repeat=5)
+    ours = best_time(lambda: model.backproject(pixels, pose), repeats=5)
     theirs = best_time(lambda: cv2.undistortPoints(pixels.reshape(-1, 1, 2), k, dist),
-                       repeat=3)
+                       repeats=3)
     print(f"backproject {n:,} pixels (closed form): {ours * 1e3:8.1f} ms")
     print(f"cv2.undistortPoints (iterative)       : {theirs * 1e3:8.1f} ms")
     print(f"  ratio epiray / OpenCV               : {ours / theirs:8.2f}x")
@@ -62,7 +51,7 @@ def main() -> None:
     x_b = rng.uniform([0, 0], [767, 571], (1000, 2))
     for depth_range, label in ((None, "whole beam"), ((350.0, 750.0), "casting depth")):
         elapsed = best_time(lambda dr=depth_range: epipolar_distances(model, pose_a, pose_b,
-                                                                       x_a, x_b, dr), repeat=9)
+                                                                       x_a, x_b, dr), repeats=9)
         d = epipolar_distances(model, pose_a, pose_b, x_a, x_b, depth_range)
         print(f"epipolar_distances 1000 x 1000, {label:13s}: {elapsed * 1e3:6.1f} ms "
               f"({(d < 11).mean() * 100:.1f} % of pairs refined; target < 50 ms)")

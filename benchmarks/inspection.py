@@ -19,13 +19,13 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
 from epiray.inspection import evaluate_boxes, inspect_series
 from epiray.io import load_gdxray
+from timing import best_time, run_timed
 
 REPEATS = 5
 
@@ -44,15 +44,6 @@ def _synthetic_series(folder: Path) -> Path:
     write_manipulator_positions(folder / "ManipulatorPosition.txt",
                                 [poses[f] for f in sorted(poses)])
     return folder
-
-
-def _best(fn) -> tuple[float, object]:
-    best, value = np.inf, None
-    for _ in range(REPEATS):
-        start = time.perf_counter()
-        value = fn()
-        best = min(best, time.perf_counter() - start)
-    return best, value
 
 
 def _flaw_figures(series, result, truth_positions):
@@ -124,8 +115,9 @@ def main() -> None:
             path = _synthetic_series(Path(tmp) / "S0001")
         series = load_gdxray(path)
         n = len(series.frames)
-        read, _ = _best(lambda: [series.image(f) for f in series.frames])
-        total, (result, _, _) = _best(lambda: inspect_series(series))
+        read = best_time(lambda: [series.image(f) for f in series.frames], REPEATS)
+        times, (result, _, _) = run_timed(lambda: inspect_series(series), REPEATS)
+        total = float(times.min())
         w, h = series.image_size
         print(f"series {series.name}: {n} frames of {w} x {h}")
         print(f"read + decode only : {read:6.3f} s  ({n / read:6.1f} frames/s)")

@@ -33,18 +33,9 @@ from epiray.simulation import (
     transmission,
 )
 from epiray.simulation.render import pixel_grid
+from timing import median_time
 
 REPEATS = 7
-
-
-def median_time(function, repeats: int = REPEATS) -> float:
-    function()  # warm-up (xraydb tables, caches)
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
 
 
 def gvxr_reference() -> float | None:
@@ -142,14 +133,14 @@ def main() -> None:
     ]
     print(f"epiray simulator, 768 x 572 frame, median of {REPEATS} runs")
     for label, function in rows:
-        seconds = median_time(function)
+        seconds = median_time(function, REPEATS, warmup=True)
         print(f"  {label:36s} {seconds * 1000:8.1f} ms   ({seconds / 1.0:5.2f} x the 1 s target)")
     centroid_convergence(model, cal_plate, cal_pose)
     reference = gvxr_reference()
     if reference is None:
         print("  gVirtualXray reference: gvxr not installed (skipped)")
     else:
-        ours = median_time(lambda: render(model, flawed, pose, seed=0), repeats=3)
+        ours = median_time(lambda: render(model, flawed, pose, seed=0), 3, warmup=True)
         print(f"  gVirtualXray box + sphere, 768 x 572 (Mesa EGL): {reference * 1000:8.1f} ms;"
               f" epiray wheel + flaws / gvxr = {ours / reference:.2f}")
 

@@ -36,4 +36,4 @@ def read_json(path, what: str = "JSON file"):
     try:
         return json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise ValueError(f"{path}: not valid JSON ({error})") from None
+        raise ValueError(f"{path}: not a JSON {what} (not valid JSON: {error})") from None

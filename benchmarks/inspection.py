@@ -9,9 +9,11 @@ Prints the best of a few repetitions (the machine is shared).
     EPIRAY_GDXRAY=/path/to/gdxray .venv/bin/python benchmarks/inspection.py --accuracy
 
 ``--accuracy`` prints the figures of issue 5 instead: C0001 subsets (all, odd, even, 1-18,
-19-36), C0001 with superimposed flaws (seeds 0-3, six 2-6 mm flaws each) and simulated
-wheel sequences (seeds 0-2, 36 frames, six 2-8 mm flaws): box and flaw level recall and
-precision, and the 3-D error of the found flaws (a true flaw is found within 3 mm).
+19-36; and all, odd, even with the wheel's five-fold symmetry declared), C0001 with
+superimposed flaws (seeds 0-3, six 2-6 mm flaws each, without and with the symmetry) and
+simulated wheel sequences (seeds 0-2, 36 frames, six 2-8 mm flaws; they declare their
+symmetry): box and flaw level recall and precision, and the 3-D error of the found flaws (a
+true flaw is found within 3 mm).
 """
 
 from __future__ import annotations
@@ -24,10 +26,12 @@ from pathlib import Path
 import numpy as np
 
 from epiray.inspection import evaluate_boxes, inspect_series
+from epiray.inspection.parameters import InspectionParameters
 from epiray.io import load_gdxray
 from timing import best_time, run_timed
 
 REPEATS = 5
+SYMMETRIC = InspectionParameters(symmetry_order=5)
 
 
 def _synthetic_series(folder: Path) -> Path:
@@ -88,13 +92,19 @@ def accuracy(path: Path | None) -> None:
                                  ("C0001 19-36", f[18:])):
                 result, _, _ = inspect_series(series, frames=frames)
                 _row(name, series, result)
+            # The wheel's five spokes declared: each view against its symmetric copies.
+            for name, frames in (("C0001 all, symmetry 5", f), ("C0001 odd, symmetry 5", f[0::2]),
+                                 ("C0001 even, symmetry 5", f[1::2])):
+                result, _, _ = inspect_series(series, SYMMETRIC, frames=frames)
+                _row(name, series, result)
             for seed in range(4):
                 out = Path(tmp) / f"sup{seed}" / "C0001"
                 sim = superimpose_flaws(series, out, n_flaws=6, seed=seed, size_mm=(2.0, 6.0))
                 sup = load_gdxray(out)
-                result, _, _ = inspect_series(sup)
-                _row(f"superimposed seed {seed}", sup, result,
-                     np.array([fl.position_mm for fl in sim.flaws]))
+                truth = np.array([fl.position_mm for fl in sim.flaws])
+                for name, params in (("", None), (", symmetry 5", SYMMETRIC)):
+                    result, _, _ = inspect_series(sup, params)
+                    _row(f"superimposed seed {seed}{name}", sup, result, truth)
         for seed in range(3):
             out = Path(tmp) / f"sim{seed}" / "S0001"
             simulate_wheel_sequence(out, n_frames=36, n_flaws=6, seed=seed, size_mm=(2.0, 8.0))
@@ -127,6 +137,11 @@ def main() -> None:
                                                  for k, v in result.timings.items()))
         print(f"target             : < 1.5 s for 36 frames, >= 25 frames/s -> "
               f"{'met' if total < 1.5 * n / 36 else 'NOT met'}")
+        sym_times, (sym, _, _) = run_timed(lambda: inspect_series(series, SYMMETRIC), 3)
+        sym_total = float(sym_times.min())
+        print(f"with symmetry 5    : {sym_total:6.3f} s  ({n / sym_total:6.1f} frames/s), "
+              f"{sym_total / read:.1f} x reading; stages "
+              + ", ".join(f"{k} {v:.3f} s" for k, v in sym.timings.items()))
         if series.has_ground_truth:
             truth = {f: series.ground_truth(f) for f in series.frames}
             s = evaluate_boxes(result.detections, truth)

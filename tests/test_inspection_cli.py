@@ -48,7 +48,9 @@ def test_inspect_then_evaluate(series_dir, tmp_path, capsys):
     doc = read_results(out)
     assert doc["mode"] == "tracked" and len(doc["flaws"]) == 3
     flaw = doc["flaws"][0]
-    assert set(flaw) >= {"id", "position_mm", "frames", "reprojection_rms_px", "score"}
+    assert set(flaw) >= {"id", "position_mm", "frames", "reprojection_rms_px", "score",
+                         "position_sigma_mm"}
+    assert all(0 < s < 20 for s in flaw["position_sigma_mm"])
     assert all(set(d) == {"frame", "box", "flaw"} for d in doc["detections"])
     assert {d["flaw"] for d in doc["detections"]} == {1, 2, 3}
     assert "<img" in report.read_text()

@@ -17,6 +17,7 @@ from epiray.inspection import evaluate_boxes, inspect_series
 from epiray.inspection.evaluation import box_matches, evaluate_flaws
 from epiray.inspection.ground_truth import link_ground_truth
 from epiray.inspection.parameters import InspectionParameters
+from epiray.inspection.potential import casting_mask
 from epiray.inspection.series import VOLUME_FILE, part_symmetry, series_volume
 from epiray.inspection.views import ViewSet
 from epiray.io.flaws import read_flaws
@@ -113,13 +114,51 @@ def test_simulated_sequence_reports_no_structure_as_a_flaw(wheel_series):
     truth = np.array([r["position_mm"] for r in read_flaws(sim.path / "flaws.json")])
     found = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
     scores = evaluate_flaws(found, truth)
-    # Measured: 2 of 6 flaws found (0.2 and 0.7 mm off), nothing else reported.
+    # Measured (10-degree steps: copies 2 deg off the 72-degree step): 2 of 6 flaws found,
+    # 0.3 and 0.9 mm off, nothing else reported.
     assert scores.found >= 2 and scores.flaws == scores.correct
     assert all(e < 1.0 for e in scores.errors_mm)
     # Without the part's symmetry the pockets' corners are reported (10 of them).
     plain, _, _ = inspect_series(series, InspectionParameters(symmetry_order=1))
     wrong = evaluate_flaws(np.array([f.position_mm for f in plain.flaws]), truth)
     assert wrong.flaws - wrong.correct >= 5
+
+
+@pytest.fixture(scope="module")
+def wheel_36(tmp_path_factory):
+    """The benchmark's sequence: 36 frames in 5-degree steps, six 2-8 mm flaws, seed 0."""
+    out = tmp_path_factory.mktemp("sim36") / "S0001"
+    sim = simulate_wheel_sequence(out, n_frames=36, step_deg=5.0, n_flaws=6, seed=0,
+                                  size_mm=(2.0, 8.0))
+    series = load_gdxray(out)
+    return sim, series, inspect_series(series)[0]
+
+
+def test_every_view_of_a_half_turn_is_judged_against_its_symmetric_copies(wheel_36):
+    _, series, result = wheel_36
+    assert "references" in result.timings
+    # Every view of 175 degrees in 5-degree steps has a copy within 2.5 deg of a 72 or
+    # 144 degree step, which covers almost all of the view's casting.
+    coverage = [result.evidence[f].mask.sum() / casting_mask(series.image(f)).sum()
+                for f in result.frames]
+    assert len(coverage) == 36 and min(coverage) > 0.85
+
+
+def test_simulated_half_turn_meets_the_targets(wheel_36):
+    sim, series, result = wheel_36
+    truth = np.array([r["position_mm"] for r in read_flaws(sim.path / "flaws.json")])
+    found = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
+    scores = evaluate_flaws(found, truth)
+    boxes = evaluate_boxes(result.detections, {f: series.ground_truth(f) for f in series.frames})
+    # Measured (seed 0): 6 of 6 flaws, none false; boxes R 0.975, P 0.987; 3-D error mean
+    # 1.0 mm, 4 of 6 within 1 mm, max 2.7 mm (depth of flaws seen over 35 degrees only).
+    assert scores.found == 6 and scores.flaws == scores.correct
+    assert boxes.recall >= 0.95 and boxes.precision >= 0.95
+    assert sum(e <= 1.0 for e in scores.errors_mm) >= 4 and max(scores.errors_mm) < 3.0
+    # Each flaw reports its uncertainty: depth (Z) is the weak direction, by a few tenths of
+    # a millimetre to a couple of millimetres.
+    sigma_z = np.array([f.position_sigma_mm[2] for f in result.flaws])
+    assert np.all(sigma_z > 0) and np.all(sigma_z < 3.0)
 
 
 # -- C0001 with superimposed flaws ------------------------------------------------------------
@@ -168,3 +207,20 @@ def test_superimposed_c0001_flaws_and_3d_error(c0001, superimposed):
         hits = [box_matches(b[None], series.ground_truth(f)).any()
                 for f, b in zip(flaw.frames, flaw.boxes, strict=True)]
         assert np.mean(hits) >= 0.5
+
+
+def test_superimposed_c0001_with_the_wheel_symmetry_declared(c0001, superimposed):
+    # The same series judged against its symmetric copies (--symmetry 5): more synthetic
+    # flaws found and placed better; C0001's own non-repeating blobs that the ground truth
+    # does not list are reported too, which costs box precision.
+    sim, series, _ = superimposed
+    result, _, _ = inspect_series(series, InspectionParameters(symmetry_order=5))
+    truth = np.array([f.position_mm for f in sim.flaws])
+    found = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
+    scores = evaluate_flaws(found, truth)
+    boxes = evaluate_boxes(result.detections, {f: series.ground_truth(f) for f in series.frames})
+    # Measured (seed 0): 5 of 6, 3-D error mean 0.72, max 1.98 mm, 4 within 1 mm; boxes
+    # R 0.938, P 0.883.
+    assert scores.found >= 5 and sum(e <= 1.0 for e in scores.errors_mm) >= 4
+    assert boxes.recall >= 0.92 and boxes.precision >= 0.85
+

@@ -156,8 +156,10 @@ def test_structures_repeating_with_the_part_are_rejected():
                                                  points=np.concatenate([ring,
                                                                         TRUE_POINTS[:1]]))
     plain = inspect_sequence(images, poses, model, C0001_VOLUME)
+    # The copy-evidence test alone (no flaw-free reference from copy views: the synthetic
+    # images draw blobs only inside a window, so they are not symmetric where it cuts them).
     known = inspect_sequence(images, poses, model, C0001_VOLUME,
-                             InspectionParameters(symmetry_order=5))
+                             InspectionParameters(symmetry_order=5, copy_offset_deg=0.0))
     near = [np.min(np.linalg.norm(np.array([f.position_mm for f in r.flaws]) - point, axis=1))
             for r in (plain, known)]
     assert near[0] < 1.0  # without knowledge of the part it is (wrongly) a flaw
@@ -165,3 +167,25 @@ def test_structures_repeating_with_the_part_are_rejected():
     # the lone flaw (no copies) survives
     assert np.min(np.linalg.norm(np.array([f.position_mm for f in known.flaws])
                                  - TRUE_POINTS[0], axis=1)) < 1.0
+
+
+def test_position_sigma_matches_the_spread_of_noisy_triangulations():
+    # Monte Carlo: 0.7 px of noise on 8 views 5 deg apart; the first-order standard
+    # deviation must match the empirical spread of the refined points (within 15 %), and
+    # depth (Z, nearly along the beam) is the weak direction.
+    model = HyperbolicModel.c0001()
+    poses = synthetic_poses(8)
+    views = ViewSet(model, poses)
+    truth = TRUE_POINTS[0]
+    clean = views.project(truth[None])[:, 0]
+    rng = np.random.default_rng(11)
+    points = []
+    for _ in range(300):
+        x = clean + rng.normal(0.0, 0.7, clean.shape)
+        points.append(views.refine(np.arange(8), x, truth)[0])
+    spread = np.std(points, axis=0)
+    exact = np.full(8, 0.7 * np.sqrt((2 * 8 - 3) / 8))  # residuals whose estimate is 0.7 px
+    sigma = views.position_sigma(np.arange(8), truth, exact)
+    assert np.allclose(sigma, spread, rtol=0.15)
+    assert sigma[2] > 3 * max(sigma[0], sigma[1])
+    assert np.isnan(views.position_sigma(np.arange(1), truth, np.ones(1))).all()

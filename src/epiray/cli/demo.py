@@ -19,10 +19,10 @@ def demo_steps(out: Path, gdxray: Path | None) -> list[tuple[str, list[str]]]:
     """The demo's steps: (title, command-line arguments of ``epiray``)."""
     sim, plate = out / "sim_wheel", out / "plate.png"
     steps = [
-        # Half a turn in 10-degree steps: enough views for the symmetry test of the
-        # 5-spoke wheel (its regular structures track as well as flaws do).
-        ("simulate an 18-frame wheel sequence (10-degree steps) with 6 flaws of 2-8 mm",
-         ["simulate", "wheel", "--out", sim, "--frames", "18", "--step-deg", "10", "--flaws",
+        # Half a turn in 5-degree steps: every view has a symmetric copy of the 5-spoke
+        # wheel within 2.5 degrees of a 72-degree step, its flaw-free reference.
+        ("simulate a 36-frame wheel sequence (5-degree steps) with 6 flaws of 2-8 mm",
+         ["simulate", "wheel", "--out", sim, "--frames", "36", "--step-deg", "5", "--flaws",
           "6", "--seed", "0", "--size-min", "2", "--size-max", "8", "--overwrite"]),
         ("simulate a calibration plate: L marker, 5 % of holes missing, dust",
          ["simulate", "plate", "-o", plate, "--pitch", "12", "--rows", "21", "--cols", "29",

@@ -2,8 +2,11 @@
 
 Every number of the pipeline lives here, with its unit and its reason. They are global: the
 same values serve every frame and every series (real C0001 and simulated); nothing is tuned
-per frame. The values were chosen on the odd frames of C0001 and checked on the even ones
-(see ``benchmarks/inspection.py`` and the report of issue 5).
+per frame. The values were chosen on the odd frames of C0001 and checked on the even ones;
+those of the symmetric references (``copy_offset_deg``, ``background_*``, ``ghost_px``,
+``max_final_rms_px``) on simulated wheel sequences (seeds 0-2) and C0001 with superimposed
+flaws (seeds 0-3), checked on six more seeds of each (see ``benchmarks/inspection.py`` and
+the report of issue 5).
 """
 
 from __future__ import annotations
@@ -84,6 +87,9 @@ class InspectionParameters:
         A flaw must be detected in at least this many views.
     max_rms_px : float
         Largest RMS reprojection residual of an accepted flaw, px.
+    max_final_rms_px : float
+        Largest RMS residual once the final sub-pixel centres are fitted, px: the centres
+        of a real blob fit one 3-D point; those fitted along an edge or a seam do not.
     volume_margin_mm : float
         The 3-D point must lie inside the casting volume grown by this margin, mm.
     duplicate_px : float
@@ -106,9 +112,31 @@ class InspectionParameters:
     symmetry_order : int
         Knowledge of the part: it repeats every ``360 / symmetry_order`` degrees about the
         casting z axis (a 5-spoke wheel: 5). A track whose symmetric copies show evidence too
-        is a structure, not a flaw. 0: unknown, no such test (the default, and C0001's).
+        is a structure, not a flaw, and each view is compared with its symmetric copies
+        (see ``copy_offset_deg``). 0: unknown, no such knowledge used.
     symmetry_ratio : float
         A copy showing at least this fraction of the track's own evidence marks a structure.
+    copy_offset_deg : float
+        With a known symmetry, a view of the sequence whose rotation is within this of a
+        whole symmetry step from a view's serves as that view's flaw-free reference (see
+        :mod:`epiray.inspection.background`; 0: no such reference).
+    background_plane_z_mm : float
+        Casting depth (z, mm) on which the pixel map to a copy view is exact: the middle of
+        the C0001 wheel's hub and spokes, where its flaws lie (it matters only for copies
+        off the exact symmetry step).
+    background_dilation_px : int
+        Tolerated misalignment of a copy, px (half-side of its grey dilation).
+    background_align_px : float
+        Largest correction of a copy's pixel map by the smoothed optical flow to the view, px
+        (0: none). A real part is not exactly symmetric about the manipulator's axis.
+    background_sigmas_px : tuple of float
+        Scales of the blob response where a view has a flaw-free reference (px). The part's
+        structures are gone from the difference, so the large scales that large, faint pores
+        need (sigma 6.5 px: about 5 mm at C0001's 4.2 px/mm) no longer let them in.
+    ghost_px : float
+        With references from copy views, a track within this of a stronger flaw's symmetric
+        copy (median over its views, px) is that flaw's ghost: the copy view's flaw, dark in
+        the difference, can leave a bright strip beside it (a flaw's radius plus a margin).
     """
 
     dark_fraction: float = 0.06
@@ -135,6 +163,7 @@ class InspectionParameters:
     look_evidence: float = 1.3
     min_views: int = 5
     max_rms_px: float = 2.0
+    max_final_rms_px: float = 3.0
     volume_margin_mm: float = 5.0
     duplicate_px: float = 8.0
     merge_px: float = 16.0
@@ -144,6 +173,12 @@ class InspectionParameters:
     robust_px: float = 1.0
     symmetry_order: int = 0
     symmetry_ratio: float = 0.5
+    copy_offset_deg: float = 3.0
+    background_plane_z_mm: float = -15.0
+    background_dilation_px: int = 1
+    background_align_px: float = 4.0
+    background_sigmas_px: tuple = (1.5, 2.5, 4.0, 6.5)
+    ghost_px: float = 16.0
 
     def to_dict(self) -> dict:
         """The parameters as a plain dict (for results.json)."""
@@ -168,6 +203,10 @@ class InspectionParameters:
 # images constrain the triangulated depth only to a few millimetres (the rotation axis is
 # almost parallel to the beam): radius 230 mm, Z from -90 to 50 mm.
 C0001_VOLUME = Cylinder(radius=230.0, z_min=-90.0, z_max=50.0)
+# The C0001 wheel has five spokes about the manipulator's z axis: a frame mapped through a
+# rotation of 144 degrees onto the frame turned by that much matches it to the noise, but for
+# a few pixels along edges (see epiray.inspection.background).
+C0001_SYMMETRY_ORDER = 5
 
 
 def volume_from_dict(data: dict) -> Box | Cylinder:

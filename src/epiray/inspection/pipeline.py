@@ -10,10 +10,11 @@ import numpy as np
 
 from ..geometry.model import ProjectionModel
 from ..geometry.pose import Pose
+from .background import symmetric_backgrounds
 from .features import boxes_around, region_features
 from .matching import match_pairs, rotation_angles
 from .parameters import InspectionParameters
-from .potential import FrameEvidence, analyse_frame
+from .potential import FrameEvidence, analyse_frame, casting_mask, log_grey
 from .tracking import Track, merge_tracks, score_hypotheses, track_flaws
 from .views import ViewSet
 
@@ -34,6 +35,9 @@ class Flaw:
     reprojection_rms_px : float
     score : float
         Accumulated evidence along the track.
+    position_sigma_mm : ndarray, (3,)
+        Standard deviation of the position along X, Y, Z from the views' geometry and the
+        residuals (:meth:`~epiray.inspection.views.ViewSet.position_sigma`), mm.
     """
 
     id: int
@@ -43,6 +47,7 @@ class Flaw:
     boxes: np.ndarray
     reprojection_rms_px: float
     score: float
+    position_sigma_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
 
 
 @dataclass
@@ -154,14 +159,25 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
         raise ValueError(f"no manipulator pose for frame(s) {missing}")
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    evidence = [analyse_frame(images[f], params) for f in order]
+    pose_list = [poses[f] for f in order]
+    logs = [log_grey(images[f]) for f in order]
+    masks = [casting_mask(images[f], params) for f in order]
+    backgrounds = [None] * len(order)
+    if params.symmetry_order > 1 and params.copy_offset_deg > 0:
+        backgrounds = symmetric_backgrounds(
+            logs, masks, pose_list, model, params.symmetry_order,
+            max_offset_deg=params.copy_offset_deg, plane_z_mm=params.background_plane_z_mm,
+            dilation_px=params.background_dilation_px, align_px=params.background_align_px)
+        timings["references"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+    evidence = [analyse_frame(images[f], params, bg, log_image=log, mask=mask)
+                for f, bg, log, mask in zip(order, backgrounds, logs, masks, strict=True)]
     single, single_features = {}, {}
     for f, ev in zip(order, evidence, strict=True):
         single[f], single_features[f] = single_view_boxes(images[f], ev, params)
     timings["potential_flaws"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    pose_list = [poses[f] for f in order]
     angles = rotation_angles(pose_list)
     seeds = [ev.peaks[: params.seeds_per_frame] for ev in evidence]
     hyp = match_pairs(model, pose_list, seeds, volume, pair_angle_deg=params.pair_angle_deg,
@@ -172,8 +188,16 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
     t0 = time.perf_counter()
     views = ViewSet(model, pose_list)
     scores = score_hypotheses(views, evidence, hyp, angles, params)
-    tracks = track_flaws(views, evidence, hyp, scores, angles, volume, params,
-                         [images[f] for f in order])
+    # Centres are fitted to the positive part of the difference to the flaw-free reference
+    # where there is one: no edge of the part pulls them there, nor the dark seams that a
+    # copy's residual misalignment leaves (exp: the fit works on the log of what it gets).
+    fit_images = [images[f] if bg is None else
+                  np.exp(np.where(bg.valid, np.maximum(log - bg.log_image, 0.0), 0.0) / 50.0)
+                  for f, log, bg in zip(order, logs, backgrounds, strict=True)]
+    with_reference = any(bg is not None for bg in backgrounds)
+    tracks = track_flaws(views, evidence, hyp, scores, angles, volume, params, fit_images,
+                         params.background_sigmas_px if with_reference else None,
+                         with_references=with_reference)
     timings["tracking"] = time.perf_counter() - t0
 
     flaws, detections, owner = _collect(model, pose_list, order, images, tracks, evidence,
@@ -211,7 +235,8 @@ def _collect(model, poses, order: Sequence[int], images, tracks: list[Track],
         rms = float(np.sqrt(np.nanmean(residuals ** 2)))
         flaws.append(Flaw(0, position, [order[k] for k in views], pixels,
                           np.array(boxes).reshape(-1, 4), rms,
-                          max(t.score for t in members)))
+                          max(t.score for t in members),
+                          viewset.position_sigma(views, position, residuals)))
     flaws.sort(key=lambda f: -f.score)
     boxes: dict[int, list] = {f: [] for f in order}
     owner: dict[int, list] = {f: [] for f in order}

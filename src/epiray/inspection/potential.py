@@ -24,9 +24,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from .background import SymmetricBackground
 from .parameters import InspectionParameters
 
 MAX_EVIDENCE = 4.0
+_LOG_LUT = (50.0 * np.log1p(np.arange(256, dtype=np.float32))).astype(np.float32)
 _TAILS = np.linspace(0.0, MAX_EVIDENCE, 81)
 
 
@@ -67,11 +69,20 @@ def casting_mask(image: np.ndarray, params: InspectionParameters | None = None) 
     return inside.astype(bool)
 
 
-def _log_image(image: np.ndarray) -> np.ndarray:
+def log_grey(image: np.ndarray) -> np.ndarray:
+    """``50 log(1 + grey)`` of an 8-bit image (16-bit: scaled to 8-bit first), float32.
+
+    Parameters
+    ----------
+    image : ndarray, (H, W), uint8 or uint16
+
+    Returns
+    -------
+    ndarray, float32, (H, W)
+    """
     image = np.asarray(image)
     if image.dtype == np.uint8:
-        lut = (50.0 * np.log1p(np.arange(256, dtype=np.float32))).astype(np.float32)
-        return lut[image]
+        return _LOG_LUT[image]
     scale = 255.0 / max(float(image.max()), 1.0)  # 16-bit: same units as 8-bit
     return (50.0 * np.log1p(image.astype(np.float32) * scale)).astype(np.float32)
 
@@ -100,7 +111,7 @@ def blob_response(image: np.ndarray, sigma: float = 2.0, *, log_image: np.ndarra
     >>> tuple(int(v) for v in np.unravel_index(np.argmax(r), r.shape))
     (20, 20)
     """
-    g = cv2.GaussianBlur(_log_image(image) if log_image is None else log_image, (0, 0), sigma)
+    g = cv2.GaussianBlur(log_grey(image) if log_image is None else log_image, (0, 0), sigma)
     s2 = float(sigma * sigma)
     # Scale-normalised second derivatives; OpenCV arithmetic keeps this at a few ms per frame.
     dxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3, scale=s2)
@@ -159,7 +170,9 @@ class FrameEvidence:
         return out
 
 
-def analyse_frame(image: np.ndarray, params: InspectionParameters | None = None
+def analyse_frame(image: np.ndarray, params: InspectionParameters | None = None,
+                  background: SymmetricBackground | None = None, *,
+                  log_image: np.ndarray | None = None, mask: np.ndarray | None = None
                   ) -> FrameEvidence:
     """Mask, response, evidence table and local maxima of one image.
 
@@ -167,6 +180,11 @@ def analyse_frame(image: np.ndarray, params: InspectionParameters | None = None
     ----------
     image : ndarray, shape (H, W), uint8 or uint16
     params : InspectionParameters, optional
+    background : SymmetricBackground, optional
+        The view's flaw-free reference from the part's symmetric copies: the response is
+        then that of the image's difference to it, on the pixels it covers.
+    log_image, mask : ndarray, optional
+        :func:`log_grey` and :func:`casting_mask` of the image, when already computed.
 
     Returns
     -------
@@ -185,11 +203,19 @@ def analyse_frame(image: np.ndarray, params: InspectionParameters | None = None
     True
     """
     params = params or InspectionParameters()
-    mask = casting_mask(image, params)
+    mask = casting_mask(image, params) if mask is None else mask
     window = int(params.local_window_px) | 1
     response = None
-    log_image = _log_image(image)
-    for sigma in params.sigmas_px:  # the best of a few scales: flaws differ in size
+    log_image = log_grey(image) if log_image is None else log_image
+    if background is not None:
+        # Against the part's own flaw-free copies: what is left is flaws, noise and slightly
+        # misaligned edges (see epiray.inspection.background).
+        log_image = np.where(background.valid, log_image - background.log_image,
+                             np.float32(0.0)).astype(np.float32)
+        mask = mask & cv2.erode(background.valid.astype(np.uint8),
+                                np.ones((5, 5), np.uint8)).astype(bool)
+    sigmas = params.sigmas_px if background is None else params.background_sigmas_px
+    for sigma in sigmas:  # the best of a few scales: flaws differ in size
         raw = blob_response(image, sigma, log_image=log_image)
         floor = float(raw[mask].mean()) if mask.any() else 1.0
         # The neighbourhood grows with the scale: a large flaw must not fill its own window.

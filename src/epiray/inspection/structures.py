@@ -10,6 +10,7 @@ the track's own: a copy that shows at least ``ratio`` of it marks the track as a
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -63,3 +64,44 @@ def copy_evidence_ratio(views: ViewSet, frames: Sequence[FrameEvidence], track, 
         if len(excess) >= min_views:
             best = max(best, float(np.mean(excess)) / own)
     return best
+
+
+def ghost_of(views: ViewSet, track, stronger: Sequence, order: int, radius_px: float,
+             centre=(0.0, 0.0)) -> int | None:
+    """The index of the stronger track whose symmetric copy this track follows, or None.
+
+    With flaw-free references built from copy views (:mod:`epiray.inspection.background`), a
+    flaw of a copy view is mapped into the view at its symmetric position, as a dark blob;
+    its rim beside an edge can hold a faint bright response, and since the flaw is a 3-D
+    point so is that ghost (the flaw rotated by a symmetry step). A track whose detections
+    lie, median over its views, within ``radius_px`` of a stronger track's copy is that
+    track's ghost.
+
+    Parameters
+    ----------
+    views : ViewSet
+    track : Track
+    stronger : sequence of Track
+        Accepted tracks with a higher score.
+    order : int
+    radius_px : float
+    centre : tuple of float, optional
+        The symmetry axis (casting x, y), mm.
+
+    Returns
+    -------
+    int or None
+    """
+    for index, other in enumerate(stronger):
+        copies = symmetric_copies(other.position, order, centre)
+        x = views.project(copies, track.views)  # (V, C, 2)
+        with np.errstate(invalid="ignore"):
+            distance = np.linalg.norm(x - track.pixels[:, None, :], axis=2)
+        seen = np.isfinite(distance).sum(axis=0) >= max(2, len(track.views) // 2)
+        if seen.any():
+            with warnings.catch_warnings():  # all-NaN columns (copies never seen) stay NaN
+                warnings.simplefilter("ignore", RuntimeWarning)
+                median = np.nanmedian(np.where(seen[None], distance, np.nan), axis=0)
+            if np.nanmin(median) < radius_px:
+                return index
+    return None

@@ -32,7 +32,7 @@ from .features import fit_blob_centre, scale_space_centre
 from .matching import Hypotheses
 from .parameters import InspectionParameters
 from .potential import FrameEvidence
-from .structures import copy_evidence_ratio
+from .structures import copy_evidence_ratio, ghost_of
 from .views import ViewSet
 
 
@@ -223,12 +223,13 @@ def refine_track(views: ViewSet, frames: Sequence[FrameEvidence], point: np.ndar
         if len(seen) < 2:
             return Track(position, seen, pixels, evidence, residuals, 0.0, False,
                          "too few views")
+        estimate, residuals = views.triangulate(seen, pixels)
         for _ in range(2):  # drop outlying views and re-triangulate
-            estimate, residuals = views.triangulate(seen, pixels)
             keep = residuals <= 2.0 * params.max_rms_px
             if keep.all() or keep.sum() < 2:
                 break
             seen, pixels, evidence = seen[keep], pixels[keep], evidence[keep]
+            estimate, residuals = views.triangulate(seen, pixels)
         if not np.isfinite(estimate).all():
             return Track(position, seen, pixels, evidence, residuals, 0.0, False, "no point")
         position = estimate
@@ -297,13 +298,18 @@ def trajectory_distance(views: ViewSet, track: Track, points: np.ndarray) -> np.
 
 def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hypotheses,
                 scores: np.ndarray, angles: np.ndarray, volume,
-                params: InspectionParameters, images: Sequence[np.ndarray] | None = None
+                params: InspectionParameters, images: Sequence[np.ndarray] | None = None,
+                centre_sigmas: Sequence[float] | None = None, with_references: bool = False
                 ) -> list[Track]:
     """Greedy refinement of the hypotheses, strongest first, with duplicate suppression.
 
     Accepted tracks get final sub-pixel centres (a Gaussian-on-a-plane fit to the image when
     ``images``, aligned with ``views``, are given) and a triangulation minimising the pixel
-    reprojection error through the full model.
+    reprojection error through the full model. ``centre_sigmas`` overrides
+    ``params.centre_sigmas_px`` (the scales searched for each detection's own size).
+    ``with_references``: the evidence was computed against references from symmetric copy
+    views, so the ghosts of flaws (:func:`~epiray.inspection.structures.ghost_of`) are
+    rejected too.
 
     Returns
     -------
@@ -331,15 +337,25 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
                     track.accepted = False
                     track.reason = (f"repeats every {360 / params.symmetry_order:.0f} deg "
                                     f"(copy evidence {ratio:.0%}): a structure of the part")
+        if with_references:  # ghosts of stronger flaws from the copy views' references
+            kept: list[Track] = []
+            for track in sorted((t for t in tracks if t.accepted), key=lambda t: -t.score):
+                if ghost_of(views, track, kept, params.symmetry_order,
+                            params.ghost_px) is None:
+                    kept.append(track)
+                else:
+                    track.accepted = False
+                    track.reason = "a stronger flaw's symmetric copy (its ghost in the references)"
+    centre_sigmas = params.centre_sigmas_px if centre_sigmas is None else tuple(centre_sigmas)
     for track in tracks:  # final sub-pixel centres and non-linear triangulation
         if track.accepted:
             track.pixels = np.array([_precise_centre(frames[k], x)
                                      for k, x in zip(track.views, track.pixels, strict=True)])
-            if images is not None and params.centre_sigmas_px:
+            if images is not None and centre_sigmas:
                 # The flaw's own scale (the strongest blob over scales near the detection,
                 # median over the track) sets the Gaussian fitted for the final centre: a
                 # small fixed one on a large flaw is pulled by the background's gradient.
-                found = [scale_space_centre(images[k], x, params.centre_sigmas_px,
+                found = [scale_space_centre(images[k], x, centre_sigmas,
                                             params.centre_search_px)
                          for k, x in zip(track.views, track.pixels, strict=True)]
                 sigma = max(params.fit_sigma_px, float(np.median([f[1] for f in found])))
@@ -353,6 +369,10 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
             start, _ = views.triangulate(track.views, track.pixels)
             track.position, track.residuals = views.robust_refine(track.views, track.pixels,
                                                                   start, params.robust_px)
+            if track.rms_px > params.max_final_rms_px:  # the refined centres fit no point
+                track.accepted = False
+                track.reason = (f"residual {track.rms_px:.2f} px after the final centres "
+                                f"(> {params.max_final_rms_px})")
     return tracks
 
 

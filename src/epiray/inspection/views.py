@@ -143,6 +143,55 @@ class ViewSet:
         residuals = np.linalg.norm(self.project(point[None], views)[:, 0] - target, axis=1)
         return point, residuals
 
+    def position_sigma(self, views: np.ndarray, point: np.ndarray, residuals: np.ndarray,
+                       floor_px: float = 0.3) -> np.ndarray:
+        """Standard deviation of a triangulated point along X, Y and Z, mm.
+
+        First-order propagation ``sigma^2 (J^T J)^-1`` of the pixel noise through the
+        geometry of the views, ``sigma`` estimated from the reprojection residuals
+        (``sum r^2 / (2 V - 3)``, at least ``floor_px``). With a rotation axis almost
+        parallel to the beam the depth is the weak direction: this says by how much.
+
+        Parameters
+        ----------
+        views : ndarray of int, (V,)
+        point : ndarray, (3,), mm
+        residuals : ndarray, (V,), px
+        floor_px : float
+            Smallest pixel noise assumed, px.
+
+        Returns
+        -------
+        ndarray, (3,), mm
+            NaN when fewer than two views see the point.
+
+        Examples
+        --------
+        >>> from epiray import HyperbolicModel
+        >>> model = HyperbolicModel.c0001()
+        >>> poses = [Pose.from_manipulator(1.27, 88, 510, 0.032, 0, 0.09 * k) for k in range(8)]
+        >>> s = ViewSet(model, poses).position_sigma(np.arange(8), np.array([-40.0, 10, -15]),
+        ...                                          np.full(8, 0.5))
+        >>> bool(s[2] > 2 * max(s[0], s[1]))  # depth is the weak direction
+        True
+        """
+        views = np.asarray(views, int)
+        r = np.asarray(residuals, dtype=np.float64)
+        r = r[np.isfinite(r)]
+        if len(views) < 2 or r.size < 2:
+            return np.full(3, np.nan)
+        sigma = max(float(np.sqrt((r ** 2).sum() / max(2 * r.size - 3, 1))), floor_px)
+        step = 1e-3  # mm
+        probes = np.concatenate([step * np.eye(3), -step * np.eye(3)])
+        x = self.project(np.asarray(point, dtype=np.float64) + probes, views)  # (V, 6, 2)
+        jac = ((x[:, :3] - x[:, 3:]) / (2 * step)).transpose(0, 2, 1).reshape(-1, 3)
+        jac = jac[np.isfinite(jac).all(axis=1)]
+        try:
+            cov = sigma ** 2 * np.linalg.inv(jac.T @ jac)
+        except np.linalg.LinAlgError:
+            return np.full(3, np.nan)
+        return np.sqrt(np.clip(np.diag(cov), 0.0, None))
+
     def robust_refine(self, views: np.ndarray, pixels: np.ndarray, start: np.ndarray,
                       scale_px: float = 1.0, rounds: int = 10
                       ) -> tuple[np.ndarray, np.ndarray]:

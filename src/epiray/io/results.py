@@ -4,7 +4,8 @@ Format::
 
     {"series": "...", "mode": "tracked" | "single-view", "frames": [1, 2, ...],
      "flaws": [{"id": 1, "position_mm": [X, Y, Z], "frames": [7, 8, ...],
-                "reprojection_rms_px": 1.1, "score": 31.0}, ...],
+                "reprojection_rms_px": 1.1, "position_sigma_mm": [0.1, 0.1, 0.9],
+                "score": 31.0}, ...],
      "detections": [{"frame": 7, "box": [x1, y1, x2, y2], "flaw": 1}, ...],
      "skipped_frames": [{"frame": 5, "reason": "..."}],
      "parameters": {...}}
@@ -60,6 +61,8 @@ def results_to_dict(result, *, mode: str = "tracked", series: str = "",
                           "position_mm": [round(float(v), 4) for v in flaw.position_mm],
                           "frames": [int(f) for f in flaw.frames],
                           "reprojection_rms_px": _finite(round(flaw.reprojection_rms_px, 4)),
+                          "position_sigma_mm": [_finite(round(float(v), 4))
+                                                for v in flaw.position_sigma_mm],
                           "score": round(float(flaw.score), 4)})
         for frame in result.frames:
             for box, owner in zip(result.detections[frame], result.detection_flaw[frame],

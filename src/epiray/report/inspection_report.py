@@ -202,10 +202,12 @@ def inspection_report_html(series, result, *, volume, evaluation=None,
             ["result", "level", "truth", "found", "recall", "output", "correct",
              "precision"]))
     parts.append("<h2>Flaws</h2>" + _table(
-        [[f.id, ", ".join(f"{v:.1f}" for v in f.position_mm), f"{f.frames[0]}-{f.frames[-1]}",
+        [[f.id, ", ".join(f"{v:.1f}" for v in f.position_mm),
+          ", ".join(f"{v:.1f}" for v in f.position_sigma_mm), f"{f.frames[0]}-{f.frames[-1]}",
           len(f.frames), f"{f.reprojection_rms_px:.2f}", f"{f.score:.1f}"]
          for f in result.flaws],
-        ["id", "position (mm)", "frames", "views", "RMS residual (px)", "score"]))
+        ["id", "position (mm)", "std. dev. X, Y, Z (mm)", "frames", "views",
+         "RMS residual (px)", "score"]))
     figures = [("Detections (yellow: single view, red: tracked, green dashed: truth)",
                 detections_figure(series, result, shown, truth))]
     # The view pair (4 views apart) in which most flaws are matched.

@@ -1,0 +1,116 @@
+"""The flaw-free reference of a view from the part's symmetric copies in the sequence."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from epiray.geometry import HyperbolicModel
+from epiray.geometry.pose import Pose
+from epiray.inspection.background import copy_views, symmetric_backgrounds
+from epiray.inspection.parameters import InspectionParameters
+from epiray.inspection.potential import analyse_frame, casting_mask, log_grey
+from epiray.simulation import Detector, Wheel, render, rotation_poses
+from epiray.simulation.flaws import FlawedPhantom
+from epiray.simulation.placement import Flaw, random_flaws
+
+
+def _poses(degrees):
+    return [Pose.from_manipulator(1.27, 88.0, 510.0, 0.032, 0.0, np.radians(a))
+            for a in degrees]
+
+
+def test_copy_views_find_the_nearest_view_per_symmetry_step():
+    poses = _poses([0.0, 10.0, 70.5, 73.0, 145.0, 200.0])
+    copies = copy_views(poses, 5, 3.0)
+    # View 0: +72 deg is view 2 (1.5 deg off; view 3 is 1.0 deg off and wins), +144 view 4.
+    assert copies[0] == [(3, -1, 1.0), (4, -2, 1.0)]
+    # View 5 (200 deg): -72 is 128 (nothing within 3 deg), -144 is 56 (nothing): none.
+    assert copies[5] == []
+    # Symmetric relation: view 3 sees view 0 one step the other way.
+    assert (0, 1, 1.0) in copies[3]
+    assert copy_views(poses, 0, 3.0) == [[] for _ in poses]
+    assert copy_views(poses, 5, 0.5)[0] == []
+
+
+@pytest.fixture(scope="module")
+def wheel_views():
+    """A flawed wheel seen at 0, 72 and 144 degrees (exact symmetry steps) and at 74."""
+    wheel, model, detector = Wheel(), HyperbolicModel.c0001(), Detector()
+    poses = rotation_poses(3, step_deg=72.0) + [rotation_poses(2, step_deg=74.0)[1]]
+    voids = random_flaws(wheel, 1, np.random.default_rng(3), model=model, poses=poses[:1],
+                         detector=detector, size_mm=(4.0, 5.0), shrinkage_fraction=0.0)
+    flaw = Flaw(1, tuple(voids[0].voids))
+    part = FlawedPhantom(wheel, flaw.voids)
+    images = [render(model, part, p, detector=detector, seed=k) for k, p in enumerate(poses)]
+    clean = render(model, wheel, poses[0], detector=detector, noise=False)
+    return model, poses, images, clean, flaw
+
+
+def _difference(model, poses, images, order=5, **kwargs):
+    params = InspectionParameters()
+    logs = [log_grey(im) for im in images]
+    masks = [casting_mask(im, params) for im in images]
+    refs = symmetric_backgrounds(logs, masks, poses, model, order, **kwargs)
+    return logs, masks, refs
+
+
+def test_exact_copies_predict_the_view_but_its_flaw(wheel_views):
+    model, poses, images, clean, flaw = wheel_views
+    logs, masks, refs = _difference(model, poses[:3], images[:3], max_offset_deg=0.5,
+                                    plane_z_mm=-15.0, align_px=0.0)
+    ref = refs[0]
+    assert [c[:2] for c in ref.copies] == [(1, -1), (2, -2)]
+    inside = ref.valid & masks[0]
+    assert inside.sum() > 0.9 * masks[0].sum()  # the copies cover the view's casting
+    d = np.where(ref.valid, logs[0] - ref.log_image, np.float32(0.0))
+    x, y = np.rint(model.project(flaw.position_mm[None], poses[0])[0]).astype(int)
+    yy, xx = np.mgrid[: d.shape[0], : d.shape[1]]
+    away = inside & ((xx - x) ** 2 + (yy - y) ** 2 > 30 ** 2)
+    # Against the max of two noisy copies the difference is noise, a little below zero; the
+    # flaw stands out of it with most of its own log contrast (the view minus the noise-free
+    # render of the wheel without it), all seen at the flaw's scale.
+    smooth = cv2.GaussianBlur(d, (0, 0), 2.0)
+    own = cv2.GaussianBlur(logs[0] - log_grey(clean), (0, 0), 2.0)[y, x]
+    assert np.quantile(np.abs(d[away]), 0.99) < 6 * np.std(d[away])
+    # Measured: 5.37 at the flaw of its own 5.95; away from it 99.9 % below 0.12, robust
+    # sigma 0.51.
+    peak = smooth[y - 1:y + 2, x - 1:x + 2].max()
+    spread = 1.4826 * np.median(np.abs(smooth[away] - np.median(smooth[away])))
+    assert peak > 0.8 * own and own > 8 * spread
+    assert peak > np.quantile(smooth[away], 0.999) + 8 * spread
+
+
+def test_exact_step_is_independent_of_the_plane(wheel_views):
+    model, poses, images, _, _ = wheel_views
+    a = _difference(model, poses[:2], images[:2], max_offset_deg=0.5, plane_z_mm=-15.0,
+                    align_px=0.0)[2][0]
+    b = _difference(model, poses[:2], images[:2], max_offset_deg=0.5, plane_z_mm=-60.0,
+                    align_px=0.0)[2][0]
+    both = a.valid & b.valid
+    assert both.sum() > 0.9 * a.valid.sum()
+    assert np.abs(a.log_image - b.log_image)[both].max() < 0.05
+
+
+def test_a_copy_two_degrees_off_leaves_edges_that_the_blob_response_ignores(wheel_views):
+    # 0 vs 74 deg: exact only on the plane; the wheel's structures elsewhere are misaligned
+    # by about a pixel, yet the flaw stands out far better than in the image alone.
+    model, poses, images, _, flaw = wheel_views
+    views = [poses[0], poses[3]]
+    _, _, refs = _difference(model, views, [images[0], images[3]], max_offset_deg=3.0,
+                             plane_z_mm=-15.0, align_px=4.0)
+    assert refs[0].copies == [(1, -1, 2.0)]
+    frame = analyse_frame(images[0], InspectionParameters(), refs[0])
+    plain = analyse_frame(images[0], InspectionParameters())
+    x = model.project(flaw.position_mm[None], poses[0])
+    # Measured: evidence 2.66 against the copy, 0.39 in the image alone (the hub's bolt
+    # seats and pockets outrank the flaw there).
+    assert frame.sample(x)[0] >= 2.5
+    assert frame.sample(x)[0] > plain.sample(x)[0] + 2.0
+
+
+def test_without_symmetry_there_is_no_reference(wheel_views):
+    model, poses, images, _, _ = wheel_views
+    assert _difference(model, poses[:3], images[:3], order=1, max_offset_deg=3.0,
+                       plane_z_mm=-15.0)[2] == [None, None, None]

@@ -107,17 +107,20 @@ def _pixel_grid(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     return xs, ys
 
 
-def _copy_map(model: ProjectionModel, pose: Pose, copy_pose: Pose, step: int, order: int,
-              shape: tuple[int, int], plane_z_mm: float, grid_px: int) -> np.ndarray:
-    """Where each pixel of a view lies in the copy view, shape (H, W, 2) float32 (NaN: none).
-
-    Computed exactly on a coarse grid and interpolated: the map is smooth.
-    """
-    h, w = shape
-    gx = np.arange(0, w + grid_px, grid_px, dtype=np.float64)
-    gy = np.arange(0, h + grid_px, grid_px, dtype=np.float64)
+def _grid_pixels(shape: tuple[int, int], grid_px: int) -> tuple[np.ndarray, tuple[int, int]]:
+    """Pixels ``(x, y)`` of a coarse grid every ``grid_px`` covering an image, and its shape."""
+    gx = np.arange(0, shape[1] + grid_px, grid_px, dtype=np.float64)
+    gy = np.arange(0, shape[0] + grid_px, grid_px, dtype=np.float64)
     xx, yy = np.meshgrid(gx, gy)
-    pixels = np.stack([xx.ravel(), yy.ravel()], axis=1)
+    return np.stack([xx.ravel(), yy.ravel()], axis=1), (len(gy), len(gx))
+
+
+def _plane_map(model: ProjectionModel, pose: Pose, copy_pose: Pose, step: int, order: int,
+               pixels: np.ndarray, plane_z_mm: float) -> np.ndarray:
+    """Where pixels ``(N, 2)`` of a view lie in the copy view, exact on the plane (N, 2).
+
+    Off the copy's image: far outside it (-1e4), so that a remap reads nothing there.
+    """
     origin, directions = model.backproject(pixels, pose)
     with np.errstate(divide="ignore", invalid="ignore"):
         depth = (plane_z_mm - origin[2]) / directions[:, 2]
@@ -125,28 +128,35 @@ def _copy_map(model: ProjectionModel, pose: Pose, copy_pose: Pose, step: int, or
         points[~(depth > 0)] = np.nan
     # S_k^-1 p lies where p lies once the part has turned by k steps.
     points = points @ rotation_z(-2.0 * np.pi * step / order)
-    coarse = model.project(points, copy_pose, on_invalid="nan").astype(np.float32)
-    coarse = np.nan_to_num(coarse, nan=-1e4).reshape(len(gy), len(gx), 2)  # NaN: off-image
+    mapped = model.project(points, copy_pose, on_invalid="nan").astype(np.float32)
+    return np.nan_to_num(mapped, nan=-1e4)
+
+
+def _expand(coarse: np.ndarray, shape: tuple[int, int], spacing: float) -> np.ndarray:
+    """A map sampled every ``spacing`` px (rows, cols, 2) interpolated to every pixel."""
     xs, ys = _pixel_grid(shape)
-    scale = np.float32(1.0 / grid_px)
+    scale = np.float32(1.0 / spacing)
     return cv2.remap(coarse, xs * scale, ys * scale, cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE)
 
 
-def _aligned(xy: np.ndarray, grey: np.ndarray, copy_grey: np.ndarray, align_px: float,
-             smooth_px: float) -> np.ndarray:
-    """The map ``xy`` corrected by the smoothed optical flow from the view to the warped copy."""
-    warped = cv2.remap(copy_grey, xy[..., 0], xy[..., 1], cv2.INTER_LINEAR,
+def _flow_at(grey_half: np.ndarray, copy_half: np.ndarray, coarse: np.ndarray,
+             pixels: np.ndarray, grid_px: int, align_px: float, smooth_px: float
+             ) -> np.ndarray:
+    """The smoothed optical flow from the view to the warped copy at the grid pixels, (N, 2).
+
+    All at half resolution (four times cheaper, and the flow is smoothed far more than
+    that): pixel ``u`` of a half image stands for pixel ``2 u`` of the full one.
+    """
+    half_map = _expand(coarse, grey_half.shape, grid_px / 2.0) * np.float32(0.5)
+    warped = cv2.remap(copy_half, half_map[..., 0], half_map[..., 1], cv2.INTER_LINEAR,
                        borderMode=cv2.BORDER_REPLICATE)
-    # At half resolution: four times cheaper, and the flow is smoothed far more than that.
-    flow = _FLOW.calc(cv2.pyrDown(grey), cv2.pyrDown(warped), None)
-    flow = 2.0 * cv2.GaussianBlur(flow, (0, 0), smooth_px / 2.0)
-    flow = cv2.resize(flow, (grey.shape[1], grey.shape[0]), interpolation=cv2.INTER_LINEAR)
-    norm = np.sqrt((flow ** 2).sum(axis=2, keepdims=True))
-    flow *= np.minimum(1.0, align_px / np.maximum(norm, 1e-6))
-    xs, ys = _pixel_grid(grey.shape)
-    return cv2.remap(xy, xs + flow[..., 0], ys + flow[..., 1], cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_REPLICATE)
+    flow = cv2.GaussianBlur(_FLOW.calc(grey_half, warped, None), (0, 0), smooth_px / 2.0)
+    at = (pixels / 2.0).astype(np.float32).reshape(-1, 1, 2)
+    sampled = 2.0 * cv2.remap(flow, at[..., 0], at[..., 1], cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_REPLICATE).reshape(-1, 2)
+    norm = np.sqrt((sampled ** 2).sum(axis=1, keepdims=True))
+    return sampled * np.minimum(1.0, align_px / np.maximum(norm, 1e-6))
 
 
 def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.ndarray],
@@ -202,7 +212,9 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
     low = min(float(im.min()) for im in log_images)
     high = max(float(im.max()) for im in log_images)
     scale = 255.0 / max(high - low, 1e-6)
-    grey = [cv2.convertScaleAbs(im, alpha=scale, beta=-low * scale) for im in log_images]
+    grey = [cv2.pyrDown(cv2.convertScaleAbs(im, alpha=scale, beta=-low * scale))
+            for im in log_images]
+    pixels, grid_shape = _grid_pixels(shape, grid_px)
     out: list[SymmetricBackground | None] = []
     for v, copies in enumerate(copy_views(poses, order, max_offset_deg)):
         if not copies:
@@ -210,9 +222,13 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
             continue
         reference = np.full(shape, _NONE, np.float32)
         for c, step, _ in copies:
-            xy = _copy_map(model, poses[v], poses[c], step, order, shape, plane_z_mm, grid_px)
-            if align_px > 0:
-                xy = _aligned(xy, grey[v], grey[c], align_px, smooth_px)
+            mapped = _plane_map(model, poses[v], poses[c], step, order, pixels, plane_z_mm)
+            if align_px > 0:  # pixel x of the view shows what x + flow(x) shows in the copy
+                flow = _flow_at(grey[v], grey[c], mapped.reshape(*grid_shape, 2), pixels,
+                                grid_px, align_px, smooth_px)
+                mapped = _plane_map(model, poses[v], poses[c], step, order, pixels + flow,
+                                    plane_z_mm)
+            xy = _expand(mapped.reshape(*grid_shape, 2), shape, grid_px)
             warped = cv2.remap(sources[c], xy[..., 0], xy[..., 1], cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
             # NaN (off the copy's casting) must not win the max.

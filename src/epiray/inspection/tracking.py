@@ -15,7 +15,11 @@ strongest first and refined into tracks:
 3. accept the track as a flaw when it has ``min_views`` views, an RMS residual of at most
    ``max_rms_px``, and a 3-D point inside the casting volume;
 4. suppress every weaker hypothesis whose trajectory follows the track's within
-   ``duplicate_px``.
+   ``duplicate_px``;
+5. with a known symmetry, reject structures (their rotated copies show evidence too) and,
+   against references from copy views, the ghosts of stronger flaws; fit the final
+   sub-pixel centres and reject a track whose centres then fit no point
+   (``max_final_rms_px``).
 
 The cost is (hypotheses) x (window views): linear in the number of frames.
 """

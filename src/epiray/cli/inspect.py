@@ -82,7 +82,9 @@ def inspect_command(
         None, "--frames", help="Inspect only these frames: odd, even, a-b, or a list."),
     symmetry: int = typer.Option(
         0, "--symmetry", min=0, help="The part repeats every 360/N degrees about its axis "
-        "(5-spoke wheel: 5); default: the series' casting_volume.json, else none."),
+        "(5-spoke wheel: 5): each view is compared with the views turned by a whole step, "
+        "and repeating tracks are structures; default: the series' casting_volume.json, "
+        "else none."),
 ):
     """Find the flaws of a casting in an X-ray sequence (multiple-view tracking)."""
     from ..inspection.series import inspect_series

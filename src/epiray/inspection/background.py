@@ -9,7 +9,7 @@ at almost the same pixels, except for the flaws, which do not repeat.
 
 For each view ``v`` and each available copy view ``c`` the pixel map is exact for points on
 the plane ``z = plane_z_mm`` (casting coordinates): a pixel's beam meets the plane at ``p``;
-the symmetric point ``S_k^-1 p`` is projected into view ``c``. When ``c`` is exactly ``k``
+the symmetric point ``S_k p`` is projected into view ``c`` (``R_c S_k ~ R_v``). When ``c`` is exactly ``k``
 steps of symmetry away the map is the identity of the part's image at every depth; otherwise
 the misalignment grows with the copy's angular offset and the depth off the plane (measured on
 C0001: about 0.8 px per degree for 50 mm). A real part is also not exactly symmetric about the
@@ -126,8 +126,8 @@ def _plane_map(model: ProjectionModel, pose: Pose, copy_pose: Pose, step: int, o
         depth = (plane_z_mm - origin[2]) / directions[:, 2]
         points = origin + depth[:, None] * directions
         points[~(depth > 0)] = np.nan
-    # S_k^-1 p lies where p lies once the part has turned by k steps.
-    points = points @ rotation_z(-2.0 * np.pi * step / order)
+    # R_c S_k = R_v: the copy S_k p of p is where p is, seen from view c (rows: p S_k^T).
+    points = points @ rotation_z(2.0 * np.pi * step / order).T
     mapped = model.project(points, copy_pose, on_invalid="nan").astype(np.float32)
     return np.nan_to_num(mapped, nan=-1e4)
 

@@ -9,16 +9,16 @@ at almost the same pixels, except for the flaws, which do not repeat.
 
 For each view ``v`` and each available copy view ``c`` the pixel map is exact for points on
 the plane ``z = plane_z_mm`` (casting coordinates): a pixel's beam meets the plane at ``p``;
-the symmetric point ``S_k p`` is projected into view ``c`` (``R_c S_k ~ R_v``). When ``c`` is exactly ``k``
-steps of symmetry away the map is the identity of the part's image at every depth; otherwise
-the misalignment grows with the copy's angular offset and the depth off the plane (measured on
-C0001: about 0.8 px per degree for 50 mm). A real part is also not exactly symmetric about the
-manipulator's axis: C0001's copy 0.04 degrees off the 144-degree step is still 1-3 px off in
-places. So the map is corrected by the optical flow from the view to the warped copy, smoothed
-far beyond a flaw's size so that it follows the part and cannot move material onto a flaw.
-The reference is the pixelwise maximum, over the copies, of their log images grey-dilated
-over a small square: a bright flaw must be brighter than every copy, and an edge misaligned
-by a pixel in either direction is covered.
+the symmetric point ``S_k p`` is projected into view ``c`` (``R_c S_k ~ R_v``). When ``c`` is
+exactly ``k`` steps of symmetry away the map is the identity of the part's image at every
+depth; otherwise the misalignment grows with the copy's angular offset and the depth off the
+plane (measured on C0001: about 0.8 px per degree for 50 mm). A real part is also not
+exactly symmetric about the manipulator's axis: C0001's copy 0.04 degrees off the 144-degree
+step is still 1-3 px off in places. So the map is corrected by the optical flow from the view
+to the warped copy, smoothed far beyond a flaw's size so that it follows the part and cannot
+move material onto a flaw. The reference is the pixelwise maximum, over the copies, of their
+log images grey-dilated over a small square: a bright flaw must be brighter than every copy,
+and an edge misaligned by a pixel in either direction is covered.
 """
 
 from __future__ import annotations

@@ -81,14 +81,19 @@ def test_flaw_contrast_matches_the_rendered_difference():
 
 # -- a simulated wheel sequence ---------------------------------------------------------------
 
-@pytest.fixture(scope="module")
-def wheel_series(tmp_path_factory):
-    out = tmp_path_factory.mktemp("sim") / "S0001"
-    sim = simulate_wheel_sequence(out, n_frames=18, step_deg=10.0, n_flaws=6, seed=0,
-                                  size_mm=(2.0, 8.0))
+def _inspected_wheel(tmp_path_factory, n_frames: int, step_deg: float):
+    """A simulated wheel sequence (six 2-8 mm flaws, seed 0), loaded and inspected."""
+    out = tmp_path_factory.mktemp(f"sim{n_frames}") / "S0001"
+    sim = simulate_wheel_sequence(out, n_frames=n_frames, step_deg=step_deg, n_flaws=6,
+                                  seed=0, size_mm=(2.0, 8.0))
     series = load_gdxray(out)
     result, _, source = inspect_series(series)
     return sim, series, result, source
+
+
+@pytest.fixture(scope="module")
+def wheel_series(tmp_path_factory):
+    return _inspected_wheel(tmp_path_factory, 18, 10.0)
 
 
 def test_simulated_series_carries_its_casting_volume_and_symmetry(wheel_series):
@@ -126,12 +131,8 @@ def test_simulated_sequence_reports_no_structure_as_a_flaw(wheel_series):
 
 @pytest.fixture(scope="module")
 def wheel_36(tmp_path_factory):
-    """The benchmark's sequence: 36 frames in 5-degree steps, six 2-8 mm flaws, seed 0."""
-    out = tmp_path_factory.mktemp("sim36") / "S0001"
-    sim = simulate_wheel_sequence(out, n_frames=36, step_deg=5.0, n_flaws=6, seed=0,
-                                  size_mm=(2.0, 8.0))
-    series = load_gdxray(out)
-    return sim, series, inspect_series(series)[0]
+    """The benchmark's sequence: 36 frames in 5-degree steps."""
+    return _inspected_wheel(tmp_path_factory, 36, 5.0)[:3]
 
 
 def test_every_view_of_a_half_turn_is_judged_against_its_symmetric_copies(wheel_36):

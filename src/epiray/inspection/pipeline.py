@@ -196,7 +196,6 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
                   for f, log, bg in zip(order, logs, backgrounds, strict=True)]
     with_reference = any(bg is not None for bg in backgrounds)
     tracks = track_flaws(views, evidence, hyp, scores, angles, volume, params, fit_images,
-                         params.background_sigmas_px if with_reference else None,
                          with_references=with_reference)
     timings["tracking"] = time.perf_counter() - t0
 

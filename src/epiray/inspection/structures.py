@@ -55,8 +55,7 @@ def copy_evidence_ratio(views: ViewSet, frames: Sequence[FrameEvidence], track, 
     for c in range(len(copies)):
         excess = []
         for k in range(len(views)):
-            i = k
-            p = x[i, c]
+            p = x[k, c]
             h, w = frames[k].shape
             if np.isfinite(p).all() and 0 <= p[0] < w - 0.5 and 0 <= p[1] < h - 0.5 and \
                     frames[k].mask[int(round(p[1])), int(round(p[0]))]:

@@ -303,17 +303,16 @@ def trajectory_distance(views: ViewSet, track: Track, points: np.ndarray) -> np.
 def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hypotheses,
                 scores: np.ndarray, angles: np.ndarray, volume,
                 params: InspectionParameters, images: Sequence[np.ndarray] | None = None,
-                centre_sigmas: Sequence[float] | None = None, with_references: bool = False
-                ) -> list[Track]:
+                with_references: bool = False) -> list[Track]:
     """Greedy refinement of the hypotheses, strongest first, with duplicate suppression.
 
     Accepted tracks get final sub-pixel centres (a Gaussian-on-a-plane fit to the image when
     ``images``, aligned with ``views``, are given) and a triangulation minimising the pixel
-    reprojection error through the full model. ``centre_sigmas`` overrides
-    ``params.centre_sigmas_px`` (the scales searched for each detection's own size).
-    ``with_references``: the evidence was computed against references from symmetric copy
-    views, so the ghosts of flaws (:func:`~epiray.inspection.structures.ghost_of`) are
-    rejected too.
+    reprojection error through the full model. ``with_references``: the evidence (and the
+    ``images``) are differences to references from symmetric copy views, so the ghosts of
+    flaws (:func:`~epiray.inspection.structures.ghost_of`) are rejected too and each
+    detection's own size is searched over ``params.background_sigmas_px`` (else
+    ``params.centre_sigmas_px``).
 
     Returns
     -------
@@ -350,7 +349,8 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
                 else:
                     track.accepted = False
                     track.reason = "a stronger flaw's symmetric copy (its ghost in the references)"
-    centre_sigmas = params.centre_sigmas_px if centre_sigmas is None else tuple(centre_sigmas)
+    centre_sigmas = (params.background_sigmas_px if with_references
+                     else params.centre_sigmas_px)
     for track in tracks:  # final sub-pixel centres and non-linear triangulation
         if track.accepted:
             track.pixels = np.array([_precise_centre(frames[k], x)

@@ -99,13 +99,36 @@ class ViewSet:
             return points[0], residuals[0]
         return points, residuals
 
+    def project_with_jacobian(self, point: np.ndarray, views: np.ndarray
+                              ) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels of one point in views and their derivatives by the point.
+
+        Central differences (1 um), all evaluations in one projection call.
+
+        Parameters
+        ----------
+        point : ndarray, (3,), mm
+        views : ndarray of int, (V,)
+
+        Returns
+        -------
+        pixels : ndarray, (V, 2), px
+        jacobian : ndarray, (2 V, 3), px per mm
+            Rows ``x`` then ``y`` of each view in turn.
+        """
+        step = 1e-3  # mm
+        probes = np.concatenate([np.zeros((1, 3)), step * np.eye(3), -step * np.eye(3)])
+        x = self.project(point + probes, views)  # (V, 7, 2)
+        jac = ((x[:, 1:4] - x[:, 4:7]) / (2 * step)).transpose(0, 2, 1).reshape(-1, 3)
+        return x[:, 0], jac
+
     def refine(self, views: np.ndarray, pixels: np.ndarray, start: np.ndarray,
                iterations: int = 6, weights: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray]:
         """Minimise the pixel reprojection error of one point through the full model.
 
-        Gauss-Newton from ``start`` with a central-difference Jacobian (all evaluations in
-        one projection call per iteration).
+        Gauss-Newton from ``start`` with the central-difference Jacobian of
+        :meth:`project_with_jacobian`.
 
         Parameters
         ----------
@@ -127,12 +150,9 @@ class ViewSet:
         root = np.repeat(root, 2)
         target = np.asarray(pixels, dtype=np.float64)
         point = np.asarray(start, dtype=np.float64).copy()
-        step = 1e-3  # mm
-        probes = np.concatenate([np.zeros((1, 3)), step * np.eye(3), -step * np.eye(3)])
         for _ in range(iterations):
-            x = self.project(point + probes, views)  # (V, 7, 2)
-            r = (x[:, 0] - target).reshape(-1)
-            jac = ((x[:, 1:4] - x[:, 4:7]) / (2 * step)).transpose(0, 2, 1).reshape(-1, 3)
+            x, jac = self.project_with_jacobian(point, views)
+            r = (x - target).reshape(-1)
             ok = np.isfinite(r) & np.isfinite(jac).all(axis=1)
             if ok.sum() < 3:
                 break
@@ -181,10 +201,7 @@ class ViewSet:
         if len(views) < 2 or r.size < 2:
             return np.full(3, np.nan)
         sigma = max(float(np.sqrt((r ** 2).sum() / max(2 * r.size - 3, 1))), floor_px)
-        step = 1e-3  # mm
-        probes = np.concatenate([step * np.eye(3), -step * np.eye(3)])
-        x = self.project(np.asarray(point, dtype=np.float64) + probes, views)  # (V, 6, 2)
-        jac = ((x[:, :3] - x[:, 3:]) / (2 * step)).transpose(0, 2, 1).reshape(-1, 3)
+        jac = self.project_with_jacobian(np.asarray(point, dtype=np.float64), views)[1]
         jac = jac[np.isfinite(jac).all(axis=1)]
         try:
             cov = sigma ** 2 * np.linalg.inv(jac.T @ jac)

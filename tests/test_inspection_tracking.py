@@ -11,7 +11,7 @@ from epiray.geometry.volume import Box
 from epiray.inspection import C0001_VOLUME, evaluate_boxes, inspect_sequence
 from epiray.inspection.matching import match_pairs, rotation_angles
 from epiray.inspection.parameters import InspectionParameters
-from epiray.inspection.tracking import Track, merge_tracks, view_weights
+from epiray.inspection.tracking import Track, _final_point, merge_tracks, view_weights
 from epiray.inspection.views import ViewSet
 from inspection_synth import TRUE_POINTS, synthetic_poses, synthetic_sequence
 
@@ -144,6 +144,44 @@ def test_viewset_refinement_matches_the_geometry_triangulation():
     oracle, oracle_res = triangulate(model, poses, x)
     assert np.abs(point - oracle).max() < 1e-3
     assert np.allclose(residuals, oracle_res, atol=1e-4)
+
+
+def _final_track(views, pixels):
+    n = len(pixels)
+    return Track(np.zeros(3), np.arange(n), pixels, np.full(n, 3.0), np.zeros(n), 20.0, True)
+
+
+def test_final_centres_one_failed_view_is_dropped_a_scatter_is_rejected():
+    model = HyperbolicModel.c0001()
+    poses = synthetic_poses(12)
+    views = ViewSet(model, poses)
+    params = InspectionParameters()
+    rng = np.random.default_rng(11)
+    truth = TRUE_POINTS[0]
+    exact = views.project(truth[None])[:, 0]
+    pulled = exact + rng.normal(0.0, 0.3, exact.shape)
+    pulled[4] += [9.0, -6.0]  # one view's centre fit pulled away by a neighbour
+    # Against flaw-free references: the failed view is dropped, the point is unharmed.
+    track = _final_track(views, pulled)
+    _final_point(views, track, params, with_references=True)
+    assert track.accepted and 4 not in track.views and len(track.views) == 11
+    assert np.linalg.norm(track.position - truth) < 0.5
+    assert np.abs(track.residuals).max() < 1.5
+    # On the raw images the RMS decides: 11 px in one of 12 views is over 3 px RMS, and the
+    # same centres less pulled pass with all their views.
+    raw = _final_track(views, pulled)
+    _final_point(views, raw, params, with_references=False)
+    assert not raw.accepted and raw.reason.startswith("residual")
+    pulled[4] -= [4.5, -3.0]
+    raw = _final_track(views, pulled)
+    _final_point(views, raw, params, with_references=False)
+    assert raw.accepted and len(raw.views) == 12
+    # Centres that fit no point (a seam followed along its length) are rejected either way.
+    scattered = exact + rng.normal(0.0, 4.0, exact.shape)
+    for with_references in (True, False):
+        track = _final_track(views, scattered)
+        _final_point(views, track, params, with_references=with_references)
+        assert not track.accepted and "after the final centres" in track.reason
 
 
 def test_structures_repeating_with_the_part_are_rejected():

@@ -49,11 +49,15 @@ class SymmetricBackground:
         Pixels that at least one copy covers with casting material.
     copies : list of tuple (int, int, float)
         ``(view index, symmetry step k, angular offset in degrees)`` of each copy used.
+    difference : ndarray, float32, (H, W)
+        The view's log image minus the reference where ``valid``, 0 elsewhere: flaws are
+        positive, the part's structures are gone.
     """
 
     log_image: np.ndarray
     valid: np.ndarray
     copies: list
+    difference: np.ndarray
 
 
 def copy_views(poses: Sequence[Pose], order: int, max_offset_deg: float
@@ -236,5 +240,6 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
             reference = np.maximum(reference, cv2.dilate(warped, kernel))
         valid = reference > _NONE / 2
         reference[~valid] = 0.0
-        out.append(SymmetricBackground(reference, valid, copies))
+        difference = np.where(valid, log_images[v] - reference, np.float32(0.0))
+        out.append(SymmetricBackground(reference, valid, copies, difference.astype(np.float32)))
     return out

@@ -4,9 +4,9 @@ Every number of the pipeline lives here, with its unit and its reason. They are 
 same values serve every frame and every series (real C0001 and simulated); nothing is tuned
 per frame. The values were chosen on the odd frames of C0001 and checked on the even ones;
 those of the symmetric references (``copy_offset_deg``, ``background_*``, ``ghost_px``,
-``max_final_rms_px``) on simulated wheel sequences (seeds 0-2) and C0001 with superimposed
-flaws (seeds 0-3), checked on six more seeds of each (see ``benchmarks/inspection.py`` and
-the report of issue 5).
+``local_window_sigmas``, ``max_final_rms_px``, ``max_final_median_px``) on simulated wheel
+sequences (seeds 0-8) and C0001 with superimposed flaws (seeds 0-9), and checked on four
+fresh seeds of each (10-13; see ``benchmarks/inspection.py`` and the notes of issue 5).
 """
 
 from __future__ import annotations
@@ -37,7 +37,8 @@ class InspectionParameters:
         out from its own neighbourhood, which damps textured regions and edges.
     local_window_sigmas : float
         The window is at least this many times the scale (px per px of sigma), so that a
-        large flaw does not fill the window it is compared with.
+        large flaw does not fill the window it is compared with (it matters only for the
+        large scales of ``background_sigmas_px``: 12 x 2.5 px is still under 61 px).
     response_floor : float
         Added to the local mean, as a fraction of the frame's mean response, before
         dividing: where the neighbourhood is flat (noise only) a tiny local mean must not
@@ -90,6 +91,10 @@ class InspectionParameters:
     max_final_rms_px : float
         Largest RMS residual once the final sub-pixel centres are fitted, px: the centres
         of a real blob fit one 3-D point; those fitted along an edge or a seam do not.
+    max_final_median_px : float
+        The same test where the views have flaw-free references, on the median residual:
+        there a real blob's centres fit one point but in the odd view where the fit was
+        pulled away (a neighbouring flaw, a seam), and that view is dropped instead.
     volume_margin_mm : float
         The 3-D point must lie inside the casting volume grown by this margin, mm.
     duplicate_px : float
@@ -132,7 +137,7 @@ class InspectionParameters:
     background_sigmas_px : tuple of float
         Scales of the blob response where a view has a flaw-free reference (px). The part's
         structures are gone from the difference, so the large scales that large, faint pores
-        need (sigma 6.5 px: about 5 mm at C0001's 4.2 px/mm) no longer let them in.
+        need (sigma 9 px: a pore of about 6 mm at C0001's 4.2 px/mm) no longer let them in.
     ghost_px : float
         With references from copy views, a track within this of a stronger flaw's symmetric
         copy (median over its views, px) is that flaw's ghost: the copy view's flaw, dark in
@@ -144,7 +149,7 @@ class InspectionParameters:
     mask_erosion_px: int = 5
     sigmas_px: tuple = (1.5, 2.5)
     local_window_px: int = 61
-    local_window_sigmas: float = 0.0
+    local_window_sigmas: float = 12.0
     response_floor: float = 0.05
     scale_quantile: float = 0.0
     tolerance_px: int = 2
@@ -164,6 +169,7 @@ class InspectionParameters:
     min_views: int = 5
     max_rms_px: float = 2.0
     max_final_rms_px: float = 3.0
+    max_final_median_px: float = 1.8
     volume_margin_mm: float = 5.0
     duplicate_px: float = 8.0
     merge_px: float = 16.0
@@ -177,7 +183,7 @@ class InspectionParameters:
     background_plane_z_mm: float = -15.0
     background_dilation_px: int = 1
     background_align_px: float = 4.0
-    background_sigmas_px: tuple = (1.5, 2.5, 4.0, 6.5)
+    background_sigmas_px: tuple = (1.5, 2.5, 4.0, 6.0, 9.0)
     ghost_px: float = 16.0
 
     def to_dict(self) -> dict:

@@ -191,9 +191,8 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
     # Centres are fitted to the positive part of the difference to the flaw-free reference
     # where there is one: no edge of the part pulls them there, nor the dark seams that a
     # copy's residual misalignment leaves (exp: the fit works on the log of what it gets).
-    fit_images = [images[f] if bg is None else
-                  np.exp(np.where(bg.valid, np.maximum(log - bg.log_image, 0.0), 0.0) / 50.0)
-                  for f, log, bg in zip(order, logs, backgrounds, strict=True)]
+    fit_images = [images[f] if bg is None else np.exp(np.maximum(bg.difference, 0.0) / 50.0)
+                  for f, bg in zip(order, backgrounds, strict=True)]
     with_reference = any(bg is not None for bg in backgrounds)
     tracks = track_flaws(views, evidence, hyp, scores, angles, volume, params, fit_images,
                          with_references=with_reference)

@@ -28,6 +28,7 @@ from .background import SymmetricBackground
 from .parameters import InspectionParameters
 
 MAX_EVIDENCE = 4.0
+HALF_RESOLUTION_SIGMA = 6.0  # px: scales from this one up are computed on a half image
 _LOG_LUT = (50.0 * np.log1p(np.arange(256, dtype=np.float32))).astype(np.float32)
 _TAILS = np.linspace(0.0, MAX_EVIDENCE, 81)
 
@@ -210,13 +211,21 @@ def analyse_frame(image: np.ndarray, params: InspectionParameters | None = None,
     if background is not None:
         # Against the part's own flaw-free copies: what is left is flaws, noise and slightly
         # misaligned edges (see epiray.inspection.background).
-        log_image = np.where(background.valid, log_image - background.log_image,
-                             np.float32(0.0)).astype(np.float32)
+        log_image = background.difference
         mask = mask & cv2.erode(background.valid.astype(np.uint8),
                                 np.ones((5, 5), np.uint8)).astype(bool)
     sigmas = params.sigmas_px if background is None else params.background_sigmas_px
+    half = None
     for sigma in sigmas:  # the best of a few scales: flaws differ in size
-        raw = blob_response(image, sigma, log_image=log_image)
+        if sigma >= HALF_RESOLUTION_SIGMA:
+            # Large scales at half resolution, four times cheaper: the scale-normalised
+            # measure is the same, and a blob that large is smooth over two pixels.
+            half = cv2.pyrDown(log_image) if half is None else half
+            raw = cv2.resize(blob_response(image, sigma / 2.0, log_image=half),
+                             (log_image.shape[1], log_image.shape[0]),
+                             interpolation=cv2.INTER_LINEAR)
+        else:
+            raw = blob_response(image, sigma, log_image=log_image)
         floor = float(raw[mask].mean()) if mask.any() else 1.0
         # The neighbourhood grows with the scale: a large flaw must not fill its own window.
         side = max(window, int(params.local_window_sigmas * sigma) | 1)

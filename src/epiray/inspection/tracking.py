@@ -19,7 +19,8 @@ strongest first and refined into tracks:
 5. with a known symmetry, reject structures (their rotated copies show evidence too) and,
    against references from copy views, the ghosts of stronger flaws; fit the final
    sub-pixel centres and reject a track whose centres then fit no point
-   (``max_final_rms_px``).
+   (``max_final_rms_px``; against references ``max_final_median_px``, dropping the views
+   whose fit failed).
 
 The cost is (hypotheses) x (window views): linear in the number of frames.
 """
@@ -310,9 +311,9 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
     ``images``, aligned with ``views``, are given) and a triangulation minimising the pixel
     reprojection error through the full model. ``with_references``: the evidence (and the
     ``images``) are differences to references from symmetric copy views, so the ghosts of
-    flaws (:func:`~epiray.inspection.structures.ghost_of`) are rejected too and each
-    detection's own size is searched over ``params.background_sigmas_px`` (else
-    ``params.centre_sigmas_px``).
+    flaws (:func:`~epiray.inspection.structures.ghost_of`) are rejected too, the final
+    centres are judged on their median residual and each detection's own size is searched
+    over ``params.background_sigmas_px`` (else ``params.centre_sigmas_px``).
 
     Returns
     -------
@@ -370,14 +371,47 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
                 track.pixels = np.array([fit_blob_centre(images[k], x, params.fit_sigma_px)
                                          for k, x in zip(track.views, track.pixels,
                                                          strict=True)])
-            start, _ = views.triangulate(track.views, track.pixels)
-            track.position, track.residuals = views.robust_refine(track.views, track.pixels,
-                                                                  start, params.robust_px)
-            if track.rms_px > params.max_final_rms_px:  # the refined centres fit no point
-                track.accepted = False
-                track.reason = (f"residual {track.rms_px:.2f} px after the final centres "
-                                f"(> {params.max_final_rms_px})")
+            _final_point(views, track, params, with_references)
     return tracks
+
+
+def _final_point(views: ViewSet, track: Track, params: InspectionParameters,
+                 with_references: bool) -> None:
+    """Triangulate a track from its final centres and decide whether they fit one point.
+
+    On the raw images the RMS residual decides (``max_final_rms_px``). On differences to
+    flaw-free references the centres of a real blob fit one 3-D point but in the odd view
+    where the fit was pulled away (by a neighbouring flaw, or a seam); those of a
+    coincidence fit none. So there the median residual decides
+    (``max_final_median_px``), and views off by more than twice ``max_rms_px`` are then
+    dropped as failed fits and the point refined without them.
+    """
+    start, _ = views.triangulate(track.views, track.pixels)
+    track.position, track.residuals = views.robust_refine(track.views, track.pixels, start,
+                                                          params.robust_px)
+    if not with_references:
+        if track.rms_px > params.max_final_rms_px:
+            track.accepted = False
+            track.reason = (f"residual {track.rms_px:.2f} px after the final centres "
+                            f"(> {params.max_final_rms_px})")
+        return
+    median = float(np.median(np.abs(track.residuals)))
+    if median > params.max_final_median_px:
+        track.accepted = False
+        track.reason = (f"median residual {median:.2f} px after the final centres "
+                        f"(> {params.max_final_median_px})")
+        return
+    keep = np.abs(track.residuals) <= 2.0 * params.max_rms_px
+    if keep.all():
+        return
+    if keep.sum() < params.min_views:
+        track.accepted = False
+        track.reason = f"{keep.sum()} views fit the final point (< {params.min_views})"
+        return
+    track.views, track.pixels = track.views[keep], track.pixels[keep]
+    track.evidence = track.evidence[keep]
+    track.position, track.residuals = views.robust_refine(track.views, track.pixels,
+                                                          track.position, params.robust_px)
 
 
 def merge_tracks(tracks: Sequence[Track], merge_px: float) -> list[list[int]]:

@@ -64,7 +64,7 @@ def test_exact_copies_predict_the_view_but_its_flaw(wheel_views):
     assert [c[:2] for c in ref.copies] == [(1, -1), (2, -2)]
     inside = ref.valid & masks[0]
     assert inside.sum() > 0.9 * masks[0].sum()  # the copies cover the view's casting
-    d = np.where(ref.valid, logs[0] - ref.log_image, np.float32(0.0))
+    d = ref.difference  # the view minus its reference, as the pipeline sees it
     x, y = np.rint(model.project(flaw.position_mm[None], poses[0])[0]).astype(int)
     yy, xx = np.mgrid[: d.shape[0], : d.shape[1]]
     away = inside & ((xx - x) ** 2 + (yy - y) ** 2 > 30 ** 2)

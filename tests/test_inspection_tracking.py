@@ -11,7 +11,13 @@ from epiray.geometry.volume import Box
 from epiray.inspection import C0001_VOLUME, evaluate_boxes, inspect_sequence
 from epiray.inspection.matching import match_pairs, rotation_angles
 from epiray.inspection.parameters import InspectionParameters
-from epiray.inspection.tracking import Track, _final_point, merge_tracks, view_weights
+from epiray.inspection.tracking import (
+    Track,
+    _final_point,
+    _weak_track_test,
+    merge_tracks,
+    view_weights,
+)
 from epiray.inspection.views import ViewSet
 from inspection_synth import TRUE_POINTS, synthetic_poses, synthetic_sequence
 
@@ -182,6 +188,43 @@ def test_final_centres_one_failed_view_is_dropped_a_scatter_is_rejected():
         track = _final_track(views, scattered)
         _final_point(views, track, params, with_references=with_references)
         assert not track.accepted and "after the final centres" in track.reason
+
+
+def _difference_images(n, shape, centre, sigma_xy, amplitude, seed):
+    """Fit images as the pipeline makes them against references: exp(positive log diff)."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[: shape[0], : shape[1]]
+    blob = amplitude * np.exp(-((xx - centre[0]) ** 2 / (2 * sigma_xy[0] ** 2)
+                                + (yy - centre[1]) ** 2 / (2 * sigma_xy[1] ** 2)))
+    return [np.exp(np.maximum(blob + rng.normal(0.0, 0.5, shape), 0.0) / 50.0)
+            for _ in range(n)]
+
+
+def test_weak_tracks_are_kept_only_when_their_detections_look_like_one_blob():
+    params = InspectionParameters()
+    n, centre = 6, np.array([40.0, 30.0])
+    pixels = np.tile(centre, (n, 1))
+
+    def judged(images):
+        track = Track(np.zeros(3), np.arange(n), pixels.copy(), np.full(n, 2.6), np.zeros(n),
+                      params.weak_score + 0.5, True)
+        _weak_track_test(track, images, params)
+        return track
+
+    # A round flaw, 3 px sigma, 4 log units (about 8 % contrast): kept.
+    round_flaw = judged(_difference_images(n, (60, 80), centre, (3.0, 3.0), 4.0, 1))
+    assert round_flaw.accepted, round_flaw.reason
+    assert round_flaw.features["elongation"] < 1.2
+    assert round_flaw.features["relative_contrast"] > 0.05
+    # What references leave of an edge: a bright strip as strong, 12 px by 1.5 px.
+    strip = judged(_difference_images(n, (60, 80), centre, (12.0, 1.5), 4.0, 2))
+    assert not strip.accepted and "not one blob" in strip.reason
+    assert strip.features["elongation"] > 2.0
+    # Noise only: nothing brighter than its ring.
+    noise = judged(_difference_images(n, (60, 80), centre, (3.0, 3.0), 0.0, 3))
+    assert not noise.accepted and noise.features["relative_contrast"] < 0.01
+    # Without images there is nothing to judge the shape on: a weak track stays rejected.
+    assert not judged(None).accepted
 
 
 def test_structures_repeating_with_the_part_are_rejected():

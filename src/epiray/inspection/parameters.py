@@ -142,6 +142,20 @@ class InspectionParameters:
         With references from copy views, a track within this of a stronger flaw's symmetric
         copy (median over its views, px) is that flaw's ghost: the copy view's flaw, dark in
         the difference, can leave a bright strip beside it (a flaw's radius plus a margin).
+    weak_score : float
+        With references from copy views, a track scoring from this up to ``min_score`` is a
+        flaw too when its detections look like one blob: a flaw seen in only five to nine
+        views (entering or leaving the field at an end of the sequence) cannot reach
+        ``min_score``, and what remains of the part in the difference (residual edges and
+        seams) is elongated or no brighter than its surroundings. ``min_score``: no such
+        tier.
+    weak_max_elongation : float
+        Largest median elongation (:func:`~epiray.inspection.features.region_features`) of
+        such a weak track's detections in the difference: flaws measure 1.1-1.4, residual
+        edges 1.6-4.
+    weak_min_contrast : float
+        Smallest median relative contrast of its detections to their 7-11 px ring in the
+        difference (flaws: 0.01-0.13; residues of the part: mostly 0).
     """
 
     dark_fraction: float = 0.06
@@ -185,6 +199,9 @@ class InspectionParameters:
     background_align_px: float = 4.0
     background_sigmas_px: tuple = (1.5, 2.5, 4.0, 6.0, 9.0)
     ghost_px: float = 16.0
+    weak_score: float = 6.5
+    weak_max_elongation: float = 1.5
+    weak_min_contrast: float = 0.01
 
     def to_dict(self) -> dict:
         """The parameters as a plain dict (for results.json)."""

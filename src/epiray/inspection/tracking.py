@@ -20,7 +20,9 @@ strongest first and refined into tracks:
    against references from copy views, the ghosts of stronger flaws; fit the final
    sub-pixel centres and reject a track whose centres then fit no point
    (``max_final_rms_px``; against references ``max_final_median_px``, dropping the views
-   whose fit failed).
+   whose fit failed). Against references, a track scoring from ``weak_score`` up to
+   ``min_score`` (a flaw seen in only five to nine views, at an end of the sequence) is kept
+   when its detections look like one round blob brighter than its ring.
 
 The cost is (hypotheses) x (window views): linear in the number of frames.
 """
@@ -33,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .features import fit_blob_centre, scale_space_centre
+from .features import fit_blob_centre, region_features, scale_space_centre
 from .matching import Hypotheses
 from .parameters import InspectionParameters
 from .potential import FrameEvidence
@@ -197,7 +199,7 @@ def _trim_tails(seen: np.ndarray, min_run: int = 3) -> np.ndarray:
 
 def refine_track(views: ViewSet, frames: Sequence[FrameEvidence], point: np.ndarray,
                  seed_view: int, angles: np.ndarray, volume,
-                 params: InspectionParameters) -> Track:
+                 params: InspectionParameters, min_score: float | None = None) -> Track:
     """Refine one hypothesis into a :class:`Track` and decide whether it is a flaw.
 
     Parameters
@@ -212,12 +214,15 @@ def refine_track(views: ViewSet, frames: Sequence[FrameEvidence], point: np.ndar
         Rotation angles between views, degrees.
     volume : Box or Cylinder
     params : InspectionParameters
+    min_score : float, optional
+        The score to reach (default ``params.min_score``).
 
     Returns
     -------
     Track
         With ``accepted`` and, if rejected, the ``reason``.
     """
+    min_score = params.min_score if min_score is None else min_score
     position = np.asarray(point, dtype=np.float64)
     window = np.nonzero(angles[seed_view] <= params.window_angle_deg)[0]
     seen = np.zeros(0, int)
@@ -255,8 +260,8 @@ def refine_track(views: ViewSet, frames: Sequence[FrameEvidence], point: np.ndar
     elif track.completeness < params.min_completeness:
         track.reason = (f"seen in {track.completeness:.0%} of the views it crosses "
                         f"(< {params.min_completeness:.0%})")
-    elif score < params.min_score:
-        track.reason = f"score {score:.1f} (< {params.min_score})"
+    elif score < min_score:
+        track.reason = f"score {score:.1f} (< {min_score})"
     else:
         track.accepted = True
     return track
@@ -322,11 +327,14 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
     """
     alive = np.nonzero(scores >= params.candidate_fraction * params.min_score)[0]
     alive = alive[np.argsort(-scores[alive], kind="stable")]
+    # Against references, weak tracks are kept for the blob test after their final centres.
+    min_score = min(params.weak_score, params.min_score) if with_references else None
     tracks: list[Track] = []
     while alive.size:
         best = alive[0]
         track = refine_track(views, frames, hypotheses.points[best],
-                             int(hypotheses.views[best, 0]), angles, volume, params)
+                             int(hypotheses.views[best, 0]), angles, volume, params,
+                             min_score)
         tracks.append(track)
         alive = alive[1:]
         if len(track.views) >= 2 and alive.size:
@@ -372,7 +380,33 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
                                          for k, x in zip(track.views, track.pixels,
                                                          strict=True)])
             _final_point(views, track, params, with_references)
+            if track.accepted and track.score < params.min_score:
+                _weak_track_test(track, images, params)
     return tracks
+
+
+def _weak_track_test(track: Track, images: Sequence[np.ndarray] | None,
+                     params: InspectionParameters) -> None:
+    """Accept a track scoring under ``min_score`` only if its detections look like one blob.
+
+    Its regions in the difference images (``images``) must be round (median elongation at
+    most ``weak_max_elongation``) and brighter than their ring (median relative contrast at
+    least ``weak_min_contrast``): a short track of a flaw at an end of the sequence is, what
+    the references leave of the part's edges is not.
+    """
+    if images is None:
+        track.accepted = False
+        track.reason = f"score {track.score:.1f} (< {params.min_score})"
+        return
+    regions = [region_features(images[k], x[None]) for k, x in
+               zip(track.views, track.pixels, strict=True)]
+    elongation = float(np.median([r["elongation"][0] for r in regions]))
+    contrast = float(np.median([r["relative_contrast"][0] for r in regions]))
+    track.features.update(elongation=elongation, relative_contrast=contrast)
+    if elongation > params.weak_max_elongation or contrast < params.weak_min_contrast:
+        track.accepted = False
+        track.reason = (f"score {track.score:.1f} (< {params.min_score}) and not one blob: "
+                        f"elongation {elongation:.2f}, contrast {contrast:.3f}")
 
 
 def _final_point(views: ViewSet, track: Track, params: InspectionParameters,

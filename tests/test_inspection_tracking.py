@@ -15,6 +15,7 @@ from epiray.inspection.tracking import (
     Track,
     _final_point,
     _weak_track_test,
+    completeness,
     merge_tracks,
     view_weights,
 )
@@ -225,6 +226,26 @@ def test_weak_tracks_are_kept_only_when_their_detections_look_like_one_blob():
     assert not noise.accepted and noise.features["relative_contrast"] < 0.01
     # Without images there is nothing to judge the shape on: a weak track stays rejected.
     assert not judged(None).accepted
+
+
+def test_completeness_counts_only_views_where_the_flaw_lies_wholly_in_the_mask():
+    class Views:  # the point's projection in five views; in view 3 it is 3 px inside
+        def project(self, points, indices):
+            x = np.array([[40.0, 30.0], [35.0, 30.0], [30.0, 30.0], [13.0, 30.0], [25.0, 30.0]])
+            return x[np.asarray(indices)][:, None, :]
+
+    class Frame:
+        mask = np.zeros((60, 80), bool)
+        mask[:, 10:] = True  # the casting's image starts at x = 10
+        shape = mask.shape
+
+    track = Track(np.zeros(3), np.array([0, 1, 2, 4]), np.zeros((4, 2)), np.full(4, 3.0),
+                  np.zeros(4), 20.0)
+    frames = [Frame()] * 5
+    assert completeness(Views(), frames, track) == pytest.approx(0.8)
+    # At the mask's edge the flaw is half cut off: that view is not one it must be seen in.
+    assert completeness(Views(), frames, track, margin_px=6.0) == pytest.approx(1.0)
+    assert completeness(Views(), frames, track, margin_px=2.0) == pytest.approx(0.8)
 
 
 def test_structures_repeating_with_the_part_are_rejected():

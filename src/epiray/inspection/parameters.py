@@ -78,6 +78,10 @@ class InspectionParameters:
         A flaw must be detected in at least this fraction of the views between its first and
         last detection in which it projects into the casting (gaps of missed detections are
         tolerated, patchy coincidences are not).
+    completeness_margin_px : float
+        Those views are the ones where the point lies at least this far inside the casting
+        mask, px: a flaw at the edge of the field (entering it at an end of the sequence) is
+        half cut off there and cannot be expected to be detected.
     search_radius_px : float
         When refining a track, the peak nearest the predicted point is searched within this
         radius in each view (px).
@@ -178,6 +182,7 @@ class InspectionParameters:
     min_score: float = 11.0
     candidate_fraction: float = 0.5
     min_completeness: float = 0.8
+    completeness_margin_px: float = 6.0
     search_radius_px: float = 4.0
     look_evidence: float = 1.3
     min_views: int = 5

@@ -250,7 +250,7 @@ def refine_track(views: ViewSet, frames: Sequence[FrameEvidence], point: np.ndar
     weights = view_weights(angles, params.score_unit_deg)
     score = float((weights[seen] * np.maximum(evidence - params.evidence_floor, 0.0)).sum())
     track = Track(position, seen, pixels, evidence, residuals, score)
-    track.completeness = completeness(views, frames, track)
+    track.completeness = completeness(views, frames, track, params.completeness_margin_px)
     if len(seen) < params.min_views:
         track.reason = f"seen in {len(seen)} views (< {params.min_views})"
     elif track.rms_px > params.max_rms_px:
@@ -267,20 +267,28 @@ def refine_track(views: ViewSet, frames: Sequence[FrameEvidence], point: np.ndar
     return track
 
 
-def completeness(views: ViewSet, frames: Sequence[FrameEvidence], track: Track) -> float:
+def completeness(views: ViewSet, frames: Sequence[FrameEvidence], track: Track,
+                 margin_px: float = 0.0) -> float:
     """Fraction of the views between a track's first and last detection, among those where
     its point projects into the casting mask, in which it is detected.
 
     Real flaws are seen in (nearly) every such view; a coincidental alignment of noise or
-    structure is patchy.
+    structure is patchy. A view counts only when the point lies at least ``margin_px`` inside
+    the mask (the mask holds the projection and the four points that far from it along x and
+    y): a flaw at the mask's edge is half cut off and need not be detected there.
     """
     span = np.arange(int(track.views.min()), int(track.views.max()) + 1)
-    x = np.rint(views.project(track.position[None], span)[:, 0])
+    x = views.project(track.position[None], span)[:, 0]
+    probes = np.array([[0.0, 0.0], [margin_px, 0.0], [-margin_px, 0.0], [0.0, margin_px],
+                       [0.0, -margin_px]])
     visible = 0
     for k, p in zip(span, x, strict=True):
         h, w = frames[k].shape
-        if np.isfinite(p).all() and 0 <= p[0] < w and 0 <= p[1] < h:
-            visible += bool(frames[k].mask[int(p[1]), int(p[0])])
+        q = np.rint(p + probes)
+        if np.isfinite(q).all() and (q >= 0).all() and (q[:, 0] < w).all() and \
+                (q[:, 1] < h).all():
+            q = q.astype(np.intp)
+            visible += bool(frames[k].mask[q[:, 1], q[:, 0]].all())
     return float(min(len(track.views) / max(visible, 1), 1.0))
 
 

@@ -4,9 +4,11 @@ Every number of the pipeline lives here, with its unit and its reason. They are 
 same values serve every frame and every series (real C0001 and simulated); nothing is tuned
 per frame. The values were chosen on the odd frames of C0001 and checked on the even ones;
 those of the symmetric references (``copy_offset_deg``, ``background_*``, ``ghost_px``,
-``local_window_sigmas``, ``max_final_rms_px``, ``max_final_median_px``) on simulated wheel
-sequences (seeds 0-8) and C0001 with superimposed flaws (seeds 0-9), and checked on four
-fresh seeds of each (10-13; see ``benchmarks/inspection.py`` and the notes of issue 5).
+``local_window_sigmas``, ``max_final_rms_px``, ``max_final_median_px``, ``weak_*``,
+``completeness_margin_px``) on simulated wheel sequences (seeds 0-8) and C0001 with
+superimposed flaws (seeds 0-9), checked on four more seeds of each (10-13) and measured on
+four generated after the last change (20-23; see ``benchmarks/inspection.py`` and the notes
+of issue 5).
 """
 
 from __future__ import annotations

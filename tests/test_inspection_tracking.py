@@ -228,6 +228,42 @@ def test_weak_tracks_are_kept_only_when_their_detections_look_like_one_blob():
     assert not judged(None).accepted
 
 
+def test_a_faint_flaw_entering_the_field_late_is_kept_only_as_a_weak_track():
+    # One faint blob that enters the image in the 8th of 12 views: five views, score ~10.
+    from epiray.inspection.matching import match_pairs
+    from epiray.inspection.potential import analyse_frame
+    from epiray.inspection.tracking import score_hypotheses, track_flaws
+
+    point = TRUE_POINTS[:1]
+    images, poses, model, truth = synthetic_sequence(12, seed=3, amplitude=2.5, false_blobs=0,
+                                                     points=point, first_deg=0.0)
+    assert sum(len(t) for t in truth.values()) == 5
+    order = sorted(images)
+    pose_list = [poses[f] for f in order]
+    views, angles = ViewSet(model, pose_list), rotation_angles(pose_list)
+
+    def track_of(params, with_references):
+        frames = [analyse_frame(images[f], params) for f in order]
+        hyp = match_pairs(model, pose_list, [f.peaks[: params.seeds_per_frame] for f in frames],
+                          C0001_VOLUME, pair_angle_deg=params.pair_angle_deg,
+                          tolerance_px=params.epipolar_tolerance_px)
+        scores = score_hypotheses(views, frames, hyp, angles, params)
+        tracks = track_flaws(views, frames, hyp, scores, angles, C0001_VOLUME, params,
+                             [images[f] for f in order], with_references=with_references)
+        return min(tracks, key=lambda t: np.linalg.norm(t.position - point[0]))
+
+    params = InspectionParameters()
+    weak = track_of(params, with_references=True)
+    assert params.weak_score <= weak.score < params.min_score and len(weak.views) == 5
+    assert weak.accepted and np.linalg.norm(weak.position - point[0]) < 1.0
+    assert weak.features["elongation"] < 1.3
+    # On raw images (no references) the score alone decides, and so does it with the tier off.
+    raw = track_of(params, with_references=False)
+    assert not raw.accepted and raw.reason.startswith("score")
+    off = track_of(InspectionParameters(weak_score=params.min_score), with_references=True)
+    assert not off.accepted and off.reason.startswith("score")
+
+
 def test_completeness_counts_only_views_where_the_flaw_lies_wholly_in_the_mask():
     class Views:  # the point's projection in five views; in view 3 it is 3 px inside
         def project(self, points, indices):

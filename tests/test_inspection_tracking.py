@@ -270,14 +270,15 @@ def test_completeness_counts_only_views_where_the_flaw_lies_wholly_in_the_mask()
             x = np.array([[40.0, 30.0], [35.0, 30.0], [30.0, 30.0], [13.0, 30.0], [25.0, 30.0]])
             return x[np.asarray(indices)][:, None, :]
 
-    class Frame:
-        mask = np.zeros((60, 80), bool)
-        mask[:, 10:] = True  # the casting's image starts at x = 10
-        shape = mask.shape
+    from epiray.inspection.potential import FrameEvidence
 
+    mask = np.zeros((60, 80), bool)
+    mask[:, 10:] = True  # the casting's image starts at x = 10
+    empty = np.zeros(mask.shape, np.float32)
+    frame = FrameEvidence(mask, empty, empty, np.array([np.inf]), np.zeros((0, 2)), np.zeros(0))
     track = Track(np.zeros(3), np.array([0, 1, 2, 4]), np.zeros((4, 2)), np.full(4, 3.0),
                   np.zeros(4), 20.0)
-    frames = [Frame()] * 5
+    frames = [frame] * 5
     assert completeness(Views(), frames, track) == pytest.approx(0.8)
     # At the mask's edge the flaw is half cut off: that view is not one it must be seen in.
     assert completeness(Views(), frames, track, margin_px=6.0) == pytest.approx(1.0)

@@ -157,17 +157,28 @@ class FrameEvidence:
         """Evidence ``-log10 P(response >= value)`` of response values (any shape)."""
         return np.interp(values, self.levels, _TAILS[: len(self.levels)])
 
-    def sample(self, points: np.ndarray) -> np.ndarray:
-        """Evidence at pixels ``(N, 2)`` (max over the tolerance square); 0 off the image."""
-        points = np.asarray(points, dtype=np.float64)
+    def _on_image(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Which pixels ``(N, 2)`` round onto the image, and their ``(x, y)`` indices."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         h, w = self.mask.shape
         with np.errstate(invalid="ignore"):
             ok = np.isfinite(points).all(axis=1)
             ok &= (points[:, 0] > -0.5) & (points[:, 0] < w - 0.5)
             ok &= (points[:, 1] > -0.5) & (points[:, 1] < h - 0.5)
-        out = np.zeros(len(points))
-        index = np.rint(points[ok]).astype(np.intp)
+        return ok, np.rint(points[ok]).astype(np.intp)
+
+    def sample(self, points: np.ndarray) -> np.ndarray:
+        """Evidence at pixels ``(N, 2)`` (max over the tolerance square); 0 off the image."""
+        ok, index = self._on_image(points)
+        out = np.zeros(len(ok))
         out[ok] = self.evidence(self.dilated[index[:, 1], index[:, 0]])
+        return out
+
+    def in_mask(self, points: np.ndarray) -> np.ndarray:
+        """Whether pixels ``(N, 2)`` fall on casting pixels, bool (N,); False off the image."""
+        ok, index = self._on_image(points)
+        out = np.zeros(len(ok), bool)
+        out[ok] = self.mask[index[:, 1], index[:, 0]]
         return out
 
 

@@ -51,18 +51,13 @@ def copy_evidence_ratio(views: ViewSet, frames: Sequence[FrameEvidence], track, 
         return 0.0
     copies = symmetric_copies(track.position, order, centre)
     x = views.project(copies)  # (F, C, 2)
-    best = 0.0
-    for c in range(len(copies)):
-        excess = []
-        for k in range(len(views)):
-            p = x[k, c]
-            h, w = frames[k].shape
-            if np.isfinite(p).all() and 0 <= p[0] < w - 0.5 and 0 <= p[1] < h - 0.5 and \
-                    frames[k].mask[int(round(p[1])), int(round(p[0]))]:
-                excess.append(max(float(frames[k].sample(p[None])[0]) - floor, 0.0))
-        if len(excess) >= min_views:
-            best = max(best, float(np.mean(excess)) / own)
-    return best
+    total, seen = np.zeros(len(copies)), np.zeros(len(copies), int)
+    for k in range(len(views)):  # every copy at once in each view
+        inside = frames[k].in_mask(x[k])
+        total += np.where(inside, np.maximum(frames[k].sample(x[k]) - floor, 0.0), 0.0)
+        seen += inside
+    visible = seen >= min_views
+    return float((total[visible] / seen[visible]).max() / own) if visible.any() else 0.0
 
 
 def ghost_of(views: ViewSet, track, stronger: Sequence, order: int, radius_px: float,

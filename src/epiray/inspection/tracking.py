@@ -281,14 +281,7 @@ def completeness(views: ViewSet, frames: Sequence[FrameEvidence], track: Track,
     x = views.project(track.position[None], span)[:, 0]
     probes = np.array([[0.0, 0.0], [margin_px, 0.0], [-margin_px, 0.0], [0.0, margin_px],
                        [0.0, -margin_px]])
-    visible = 0
-    for k, p in zip(span, x, strict=True):
-        h, w = frames[k].shape
-        q = np.rint(p + probes)
-        if np.isfinite(q).all() and (q >= 0).all() and (q[:, 0] < w).all() and \
-                (q[:, 1] < h).all():
-            q = q.astype(np.intp)
-            visible += bool(frames[k].mask[q[:, 1], q[:, 0]].all())
+    visible = sum(bool(frames[k].in_mask(p + probes).all()) for k, p in zip(span, x, strict=True))
     return float(min(len(track.views) / max(visible, 1), 1.0))
 
 

@@ -14,7 +14,7 @@ from .background import symmetric_backgrounds
 from .features import boxes_around, region_features
 from .matching import match_pairs, rotation_angles
 from .parameters import InspectionParameters
-from .potential import FrameEvidence, analyse_frame, casting_mask, log_grey
+from .potential import LOG_UNITS, FrameEvidence, analyse_frame, casting_mask, log_grey
 from .tracking import Track, merge_tracks, score_hypotheses, track_flaws
 from .views import ViewSet
 
@@ -191,7 +191,8 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
     # Centres are fitted to the positive part of the difference to the flaw-free reference
     # where there is one: no edge of the part pulls them there, nor the dark seams that a
     # copy's residual misalignment leaves (exp: the fit works on the log of what it gets).
-    fit_images = [images[f] if bg is None else np.exp(np.maximum(bg.difference, 0.0) / 50.0)
+    fit_images = [images[f] if bg is None
+                  else np.exp(np.maximum(bg.difference, 0.0) / LOG_UNITS)
                   for f, bg in zip(order, backgrounds, strict=True)]
     with_reference = any(bg is not None for bg in backgrounds)
     tracks = track_flaws(views, evidence, hyp, scores, angles, volume, params, fit_images,

@@ -29,7 +29,8 @@ from .parameters import InspectionParameters
 
 MAX_EVIDENCE = 4.0
 HALF_RESOLUTION_SIGMA = 6.0  # px: scales from this one up are computed on a half image
-_LOG_LUT = (50.0 * np.log1p(np.arange(256, dtype=np.float32))).astype(np.float32)
+LOG_UNITS = 50.0  # log_grey units per e-fold of grey value
+_LOG_LUT = (LOG_UNITS * np.log1p(np.arange(256, dtype=np.float32))).astype(np.float32)
 _TAILS = np.linspace(0.0, MAX_EVIDENCE, 81)
 
 
@@ -85,7 +86,7 @@ def log_grey(image: np.ndarray) -> np.ndarray:
     if image.dtype == np.uint8:
         return _LOG_LUT[image]
     scale = 255.0 / max(float(image.max()), 1.0)  # 16-bit: same units as 8-bit
-    return (50.0 * np.log1p(image.astype(np.float32) * scale)).astype(np.float32)
+    return (LOG_UNITS * np.log1p(image.astype(np.float32) * scale)).astype(np.float32)
 
 
 def blob_response(image: np.ndarray, sigma: float = 2.0, *, log_image: np.ndarray | None = None

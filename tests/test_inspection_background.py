@@ -80,6 +80,15 @@ def test_exact_copies_predict_the_view_but_its_flaw(wheel_views):
     spread = 1.4826 * np.median(np.abs(smooth[away] - np.median(smooth[away])))
     assert peak > 0.8 * own and own > 8 * spread
     assert peak > np.quantile(smooth[away], 0.999) + 8 * spread
+    # The plain mean of the copies (for fitting centres) covers the same pixels but the
+    # dilation's one-pixel rim and, not being a max of noisy copies, shows the view without
+    # its flaw without a bias.
+    mean = ref.mean_log_image
+    covered = np.isfinite(mean)
+    assert not (covered & ~ref.valid).any() and (covered & inside).sum() > 0.98 * inside.sum()
+    rest = (logs[0] - mean)[away & covered]
+    # Measured: median 0.00, robust sigma 0.57 (the noise of the view and of two copies).
+    assert abs(np.median(rest)) < 0.1 and 1.4826 * np.median(np.abs(rest)) < 0.8
 
 
 def test_exact_step_is_independent_of_the_plane(wheel_views):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from epiray.inspection.features import boxes_around, region_features
+from epiray.inspection.features import boxes_around, fit_blob_centre, region_features
 from epiray.inspection.parameters import InspectionParameters
 from epiray.inspection.potential import analyse_frame, blob_response, casting_mask
 from inspection_synth import blob
@@ -81,3 +81,35 @@ def test_boxes_are_clipped_and_sized_by_radius():
     b = boxes_around(np.array([[2.0, 50.0], [50.0, 50.0]]), np.array([3.0, 30.0]), (100, 100))
     assert b[0].tolist() == [0.0, 44.0, 8.0, 56.0]
     assert b[1].tolist() == [30.0, 30.0, 70.0, 70.0]  # half-side capped at 20 px
+
+
+def _flaw_beside_an_edge(edge_x: float):
+    """A wheel-like log image: a blurred step edge at ``edge_x`` and a flaw 3 px beside it.
+
+    Returns the grey image, its flaw-free reference (the same edge 0.5 px away, as an
+    imperfectly aligned copy shows it, in the 50-per-e-fold units of the pipeline) and the
+    flaw's true centre.
+    """
+    yy, xx = np.mgrid[:64, :64].astype(float)
+    centre = (edge_x + 3.0, 31.6)
+    edge = 0.5 * np.tanh((xx - edge_x) / 3.0)
+    flaw = 0.12 * np.exp(-((xx - centre[0]) ** 2 + (yy - centre[1]) ** 2) / (2 * 3.0 ** 2))
+    noise = np.random.default_rng(5).normal(0.0, 0.004, xx.shape)
+    image = np.exp(4.0 + edge + flaw + noise) - 1.0
+    reference = 50.0 * (4.0 + 0.5 * np.tanh((xx - edge_x - 0.5) / 3.0))
+    return image, reference, np.array(centre)
+
+
+def test_blob_centre_against_a_reference_is_not_pulled_by_an_edge():
+    image, reference, centre = _flaw_beside_an_edge(30.2)
+    start = centre + (0.8, -0.6)
+    alone = fit_blob_centre(image, start, 3.0, 8)
+    # The plane cannot follow the edge: the fit is pulled off the flaw (measured 0.97 px);
+    # with the reference (and its shift) as the background it is not (0.04 px).
+    assert np.linalg.norm(alone - centre) > 0.7
+    with_ref = fit_blob_centre(image, start, 3.0, 8, reference=reference)
+    assert np.linalg.norm(with_ref - centre) < 0.12
+    # Where the reference does not cover the window the start is returned unchanged.
+    reference[25, 35] = np.nan
+    assert fit_blob_centre(image, start, 3.0, 8, reference=reference).tolist() == \
+        start.tolist()

@@ -151,11 +151,13 @@ def test_simulated_half_turn_meets_the_targets(wheel_36):
     found = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
     scores = evaluate_flaws(found, truth)
     boxes = evaluate_boxes(result.detections, {f: series.ground_truth(f) for f in series.frames})
-    # Measured (seed 0): 6 of 6 flaws, none false; boxes R 0.962, P 0.987; 3-D error mean
-    # 1.0 mm, 4 of 6 within 1 mm, max 2.7 mm (depth of flaws seen over 35 degrees only).
+    # Measured (seed 0): 6 of 6 flaws, none false; boxes R 0.975, P 0.987; 3-D error mean
+    # 0.57 mm, 5 of 6 within 1 mm, max 1.03 mm (depth of a flaw seen over 35 degrees only).
+    # With the centres of the difference images alone (reference_centres off) the mean
+    # was 1.0 mm and the max 2.7 mm: a flaw over a seam along an edge lost its part there.
     assert scores.found == 6 and scores.flaws == scores.correct
     assert boxes.recall >= 0.95 and boxes.precision >= 0.95
-    assert sum(e <= 1.0 for e in scores.errors_mm) >= 4 and max(scores.errors_mm) < 3.0
+    assert sum(e <= 1.0 for e in scores.errors_mm) >= 5 and max(scores.errors_mm) < 1.5
     # Each flaw reports its uncertainty: depth (Z) is the weak direction, by a few tenths of
     # a millimetre to a couple of millimetres.
     sigma_z = np.array([f.position_sigma_mm[2] for f in result.flaws])
@@ -212,16 +214,15 @@ def test_superimposed_c0001_flaws_and_3d_error(c0001, superimposed):
 
 def test_superimposed_c0001_with_the_wheel_symmetry_declared(c0001, superimposed):
     # The same series judged against its symmetric copies (--symmetry 5): more synthetic
-    # flaws found and placed better; C0001's own non-repeating blobs that the ground truth
-    # does not list are reported too, which costs box precision.
+    # flaws found and placed better. (On other seeds a non-repeating blob of C0001 that the
+    # ground truth does not list is reported too, which costs box precision.)
     sim, series, _ = superimposed
     result, _, _ = inspect_series(series, InspectionParameters(symmetry_order=5))
     truth = np.array([f.position_mm for f in sim.flaws])
     found = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
     scores = evaluate_flaws(found, truth)
     boxes = evaluate_boxes(result.detections, {f: series.ground_truth(f) for f in series.frames})
-    # Measured (seed 0): 5 of 6, 3-D error mean 0.66, max 1.98 mm, 4 within 1 mm; boxes
-    # R 0.944, P 0.879.
-    assert scores.found >= 5 and sum(e <= 1.0 for e in scores.errors_mm) >= 4
-    assert boxes.recall >= 0.92 and boxes.precision >= 0.85
+    # Measured (seed 0): 6 of 6, 3-D error mean 0.61, max 0.97 mm; boxes R 0.977, P 0.972.
+    assert scores.found >= 5 and sum(e <= 1.0 for e in scores.errors_mm) >= 5
+    assert boxes.recall >= 0.95 and boxes.precision >= 0.93
 

@@ -18,7 +18,9 @@ step is still 1-3 px off in places. So the map is corrected by the optical flow 
 to the warped copy, smoothed far beyond a flaw's size so that it follows the part and cannot
 move material onto a flaw. The reference is the pixelwise maximum, over the copies, of their
 log images grey-dilated over a small square: a bright flaw must be brighter than every copy,
-and an edge misaligned by a pixel in either direction is covered.
+and an edge misaligned by a pixel in either direction is covered. The plain mean of the
+copies is kept too: the background against which accepted flaws' centres are fitted, where
+the dilation's seams along edges would pull them.
 """
 
 from __future__ import annotations
@@ -52,12 +54,16 @@ class SymmetricBackground:
     difference : ndarray, float32, (H, W)
         The view's log image minus the reference where ``valid``, 0 elsewhere: flaws are
         positive, the part's structures are gone.
+    mean_log_image : ndarray, float32, (H, W)
+        The plain mean of the aligned copies (not dilated), NaN where none covers the
+        pixel: what the view shows without flaws, edges where they are, for fitting centres.
     """
 
     log_image: np.ndarray
     valid: np.ndarray
     copies: list
     difference: np.ndarray
+    mean_log_image: np.ndarray
 
 
 def copy_views(poses: Sequence[Pose], order: int, max_offset_deg: float
@@ -225,6 +231,7 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
             out.append(None)
             continue
         reference = np.full(shape, _NONE, np.float32)
+        total, count = np.zeros(shape, np.float32), np.zeros(shape, np.float32)
         for c, step, _ in copies:
             mapped = _plane_map(model, poses[v], poses[c], step, order, pixels, plane_z_mm)
             if align_px > 0:  # pixel x of the view shows what x + flow(x) shows in the copy
@@ -235,11 +242,17 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
             xy = _expand(mapped.reshape(*grid_shape, 2), shape, grid_px)
             warped = cv2.remap(sources[c], xy[..., 0], xy[..., 1], cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+            covered = ~np.isnan(warped)
+            total += np.where(covered, warped, np.float32(0.0))
+            count += covered
             # NaN (off the copy's casting) must not win the max.
-            warped[np.isnan(warped)] = _NONE
+            warped[~covered] = _NONE
             reference = np.maximum(reference, cv2.dilate(warped, kernel))
         valid = reference > _NONE / 2
         reference[~valid] = 0.0
         difference = np.where(valid, log_images[v] - reference, np.float32(0.0))
-        out.append(SymmetricBackground(reference, valid, copies, difference.astype(np.float32)))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = np.where(count > 0, total / count, np.float32(np.nan)).astype(np.float32)
+        out.append(SymmetricBackground(reference, valid, copies, difference.astype(np.float32),
+                                       mean))
     return out

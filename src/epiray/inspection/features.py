@@ -130,7 +130,8 @@ def boxes_around(centres: np.ndarray, radius_px: np.ndarray, shape: tuple[int, i
 
 
 def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0, radius: int = 7,
-                    iterations: int = 12, fit_sigma: bool = False) -> np.ndarray:
+                    iterations: int = 12, fit_sigma: bool = False,
+                    reference: np.ndarray | None = None) -> np.ndarray:
     """Sub-pixel centre of a blob: least-squares fit of a Gaussian on a sloping plane.
 
     Model over the ``radius`` window of the log image: ``a + b u + c v + A exp(-((u - u0)^2 +
@@ -138,8 +139,12 @@ def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0, radius: int = 
     ``fit_sigma``: the width ``s`` too, starting from ``sigma``). The plane absorbs the
     background gradient that pulls simpler estimates (centroids, response peaks) off the
     centre; fitting the width keeps a large flaw from being fitted by a small Gaussian on
-    one of its flanks. Falls back to ``pixel`` when the fit does not converge to a bright
-    blob within ``max(3, radius / 2)`` px.
+    one of its flanks. With a ``reference`` (the same view without the flaw, e.g. the mean
+    of its aligned symmetric copies) the background is ``a + b u + c v + d R + e R_u + f R_v``
+    instead: the part's edges as the reference shows them, shifted to first order by a
+    fraction of a pixel where the copies are not exactly aligned. Falls back to ``pixel``
+    when the fit does not converge to a bright blob within ``max(3, radius / 2)`` px, or
+    when the reference does not cover the whole window.
 
     Parameters
     ----------
@@ -153,6 +158,9 @@ def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0, radius: int = 
         Half-side of the fitted window, px.
     fit_sigma : bool
         Fit the width too.
+    reference : ndarray, (H, W), optional
+        The view's flaw-free reference in any log units (NaN where unknown), aligned with
+        ``image``.
 
     Returns
     -------
@@ -175,20 +183,29 @@ def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0, radius: int = 
     gx, gy = int(round(pixel[0])), int(round(pixel[1]))
     if not (radius <= gx < w - radius and radius <= gy < h - radius):
         return pixel
-    win = np.log1p(image[gy - radius:gy + radius + 1, gx - radius:gx + radius + 1]
-                   .astype(np.float64)).ravel()
+    window = (slice(gy - radius, gy + radius + 1), slice(gx - radius, gx + radius + 1))
+    win = np.log1p(image[window].astype(np.float64)).ravel()
     o = np.arange(-radius, radius + 1, dtype=np.float64)
     v, u = np.meshgrid(o, o, indexing="ij")
     u, v = u.ravel(), v.ravel()
+    background = [np.ones_like(u), u, v]
+    if reference is not None:
+        ref = np.asarray(reference[window], dtype=np.float64)
+        if not np.isfinite(ref).all():
+            return pixel
+        ref_y, ref_x = np.gradient(ref)  # the reference and its local shift (first order)
+        background += [ref.ravel(), ref_x.ravel(), ref_y.ravel()]
+    background = np.stack(background, axis=1)
+    n = background.shape[1]  # the Gaussian's amplitude, then its centre
     u0, v0 = pixel[0] - gx, pixel[1] - gy
     s2 = sigma * sigma
     params = None
     for _ in range(iterations):
         r2 = (u - u0) ** 2 + (v - v0) ** 2
         g = np.exp(-r2 / (2 * s2))
-        design = np.stack([np.ones_like(u), u, v, g], axis=1)
+        design = np.concatenate([background, g[:, None]], axis=1)
         lin = np.linalg.lstsq(design, win, rcond=None)[0]
-        amp = lin[3]
+        amp = lin[n]
         if amp <= 0:
             return pixel
         # Linearise in the centre too: d model / d u0 = A g (u - u0) / s2 (and in log s2).
@@ -198,16 +215,18 @@ def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0, radius: int = 
         jac = np.concatenate([design, np.stack(extra, axis=1)], axis=1)
         resid = win - design @ lin
         step = np.linalg.lstsq(jac, resid, rcond=None)[0]
+        du, dv = step[n + 1], step[n + 2]
         # Damped: at most half a blob width per iteration (large windows on curved
         # backgrounds otherwise throw the first Gauss-Newton step out of the blob).
-        move = np.hypot(step[4], step[5])
+        move = np.hypot(du, dv)
         if move > 0.5 * np.sqrt(s2):
-            step[4:6] *= 0.5 * np.sqrt(s2) / move
-        u0, v0 = u0 + step[4], v0 + step[5]
+            du, dv = du * 0.5 * np.sqrt(s2) / move, dv * 0.5 * np.sqrt(s2) / move
+        u0, v0 = u0 + du, v0 + dv
         if fit_sigma:
-            s2 = float(np.clip(s2 * np.exp(np.clip(step[6], -0.5, 0.5)), 0.5, radius ** 2))
+            s2 = float(np.clip(s2 * np.exp(np.clip(step[n + 3], -0.5, 0.5)), 0.5,
+                               radius ** 2))
         params = (u0, v0)
-        if abs(step[4]) < 1e-3 and abs(step[5]) < 1e-3:
+        if abs(du) < 1e-3 and abs(dv) < 1e-3:
             break
     if params is None or not np.isfinite(params).all() or \
             np.hypot(*params) > max(3.0, radius / 2):

@@ -5,10 +5,10 @@ same values serve every frame and every series (real C0001 and simulated); nothi
 per frame. The values were chosen on the odd frames of C0001 and checked on the even ones;
 those of the symmetric references (``copy_offset_deg``, ``background_*``, ``ghost_px``,
 ``local_window_sigmas``, ``max_final_rms_px``, ``max_final_median_px``, ``weak_*``,
-``completeness_margin_px``) on simulated wheel sequences (seeds 0-8) and C0001 with
-superimposed flaws (seeds 0-9), checked on four more seeds of each (10-13) and measured on
-four generated after the last change (20-23; see ``benchmarks/inspection.py`` and the notes
-of issue 5).
+``completeness_margin_px``, ``reference_centres``) on simulated wheel sequences (seeds 0-8)
+and C0001 with superimposed flaws (seeds 0-9), checked on four more seeds of each (10-13)
+and measured on four generated after the last change (20-23; see
+``benchmarks/inspection.py`` and the notes of issue 5).
 """
 
 from __future__ import annotations
@@ -120,6 +120,12 @@ class InspectionParameters:
     robust_px : float
         Scale of the Cauchy weights of the final triangulation, px: views whose centre is
         off by much more (pulled by a neighbouring edge) count little.
+    reference_centres : bool
+        Where the views have flaw-free references: once a track is accepted, fit its centres
+        again on the raw image with the mean of the aligned copies (and its local shift) as
+        the background, and triangulate those. The positive part of the difference to the
+        dilated reference, on which the track was judged, loses the part of a flaw that
+        overlaps a seam along an edge, and its centre moves away from the edge.
     symmetry_order : int
         Knowledge of the part: it repeats every ``360 / symmetry_order`` degrees about the
         casting z axis (a 5-spoke wheel: 5). A track whose symmetric copies show evidence too
@@ -198,6 +204,7 @@ class InspectionParameters:
     centre_sigmas_px: tuple = ()
     centre_search_px: float = 6.0
     robust_px: float = 1.0
+    reference_centres: bool = True
     symmetry_order: int = 0
     symmetry_ratio: float = 0.5
     copy_offset_deg: float = 3.0

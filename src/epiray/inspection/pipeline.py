@@ -196,7 +196,10 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
                   for f, bg in zip(order, backgrounds, strict=True)]
     with_reference = any(bg is not None for bg in backgrounds)
     tracks = track_flaws(views, evidence, hyp, scores, angles, volume, params, fit_images,
-                         with_references=with_reference)
+                         with_references=with_reference,
+                         raw_images=[images[f] for f in order],
+                         mean_references=[None if bg is None else bg.mean_log_image
+                                          for bg in backgrounds])
     timings["tracking"] = time.perf_counter() - t0
 
     flaws, detections, owner = _collect(model, pose_list, order, images, tracks, evidence,

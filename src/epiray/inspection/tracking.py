@@ -310,7 +310,9 @@ def trajectory_distance(views: ViewSet, track: Track, points: np.ndarray) -> np.
 def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hypotheses,
                 scores: np.ndarray, angles: np.ndarray, volume,
                 params: InspectionParameters, images: Sequence[np.ndarray] | None = None,
-                with_references: bool = False) -> list[Track]:
+                with_references: bool = False,
+                raw_images: Sequence[np.ndarray] | None = None,
+                mean_references: Sequence[np.ndarray | None] | None = None) -> list[Track]:
     """Greedy refinement of the hypotheses, strongest first, with duplicate suppression.
 
     Accepted tracks get final sub-pixel centres (a Gaussian-on-a-plane fit to the image when
@@ -319,7 +321,12 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
     ``images``) are differences to references from symmetric copy views, so the ghosts of
     flaws (:func:`~epiray.inspection.structures.ghost_of`) are rejected too, the final
     centres are judged on their median residual and each detection's own size is searched
-    over ``params.background_sigmas_px`` (else ``params.centre_sigmas_px``).
+    over ``params.background_sigmas_px`` (else ``params.centre_sigmas_px``). With
+    ``raw_images`` and ``mean_references`` (per view the mean of its aligned copies, or
+    None; :class:`~epiray.inspection.background.SymmetricBackground`) and
+    ``params.reference_centres``, an accepted track's centres are then fitted again on the
+    raw images against those references and its point triangulated from them; what decided
+    its acceptance is left as it was.
 
     Returns
     -------
@@ -365,6 +372,7 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
         if track.accepted:
             track.pixels = np.array([_precise_centre(frames[k], x)
                                      for k, x in zip(track.views, track.pixels, strict=True)])
+            sigma, window = params.fit_sigma_px, 7
             if images is not None and centre_sigmas:
                 # The flaw's own scale (the strongest blob over scales near the detection,
                 # median over the track) sets the Gaussian fitted for the final centre: a
@@ -377,13 +385,35 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
                 track.pixels = np.array([fit_blob_centre(images[k], f[0], sigma, window)
                                          for k, f in zip(track.views, found, strict=True)])
             elif images is not None:
-                track.pixels = np.array([fit_blob_centre(images[k], x, params.fit_sigma_px)
+                track.pixels = np.array([fit_blob_centre(images[k], x, sigma, window)
                                          for k, x in zip(track.views, track.pixels,
                                                          strict=True)])
             _final_point(views, track, params, with_references)
             if track.accepted and track.score < params.min_score:
                 _weak_track_test(track, images, params)
+            if (track.accepted and params.reference_centres and raw_images is not None
+                    and mean_references is not None):
+                _reference_position(views, track, raw_images, mean_references, sigma, window,
+                                    params.robust_px)
     return tracks
+
+
+def _reference_position(views: ViewSet, track: Track, raw_images: Sequence[np.ndarray],
+                        mean_references: Sequence[np.ndarray | None], sigma: float,
+                        window: int, robust_px: float) -> None:
+    """Fit an accepted track's centres on the raw images against the mean references.
+
+    The positive part of the difference to the dilated reference clips the part of a flaw
+    that lies over a seam along an edge; measured on simulated wheels, that moved centres
+    1-4 px away from the edge and the 3-D point by up to 2.7 mm. Views without a reference
+    keep their centre.
+    """
+    track.pixels = np.array([
+        x if mean_references[k] is None else
+        fit_blob_centre(raw_images[k], x, sigma, window, reference=mean_references[k])
+        for k, x in zip(track.views, track.pixels, strict=True)])
+    track.position, track.residuals = views.robust_refine(track.views, track.pixels,
+                                                          track.position, robust_px)
 
 
 def _weak_track_test(track: Track, images: Sequence[np.ndarray] | None,

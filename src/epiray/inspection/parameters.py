@@ -6,8 +6,8 @@ per frame. The values were chosen on the odd frames of C0001 and checked on the 
 those of the symmetric references (``copy_offset_deg``, ``background_*``, ``ghost_px``,
 ``local_window_sigmas``, ``max_final_rms_px``, ``max_final_median_px``, ``weak_*``,
 ``completeness_margin_px``, ``reference_centres``) on simulated wheel sequences (seeds 0-8)
-and C0001 with superimposed flaws (seeds 0-9), checked on four more seeds of each (10-13)
-and measured on four generated after the last change (20-23; see
+and C0001 with superimposed flaws (seeds 0-9), checked on eight more seeds of each (10-13,
+20-23) and measured on four generated after the last change (30-33; see
 ``benchmarks/inspection.py`` and the notes of issue 5).
 """
 

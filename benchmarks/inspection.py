@@ -10,14 +10,21 @@ Prints the best of a few repetitions (the machine is shared).
 
 ``--accuracy`` prints the figures of issue 5 instead: C0001 subsets (all, odd, even, 1-18,
 19-36; and all, odd, even with the wheel's five-fold symmetry declared), C0001 with
-superimposed flaws (seeds 0-3, six 2-6 mm flaws each, without and with the symmetry) and
-simulated wheel sequences (seeds 0-2, 36 frames, six 2-8 mm flaws; they declare their
-symmetry): box and flaw level recall and precision, and the 3-D error of the found flaws (a
-true flaw is found within 3 mm).
+superimposed flaws (six 2-6 mm flaws each, without and with the symmetry) and simulated
+wheel sequences (36 frames, six 2-8 mm flaws; they declare their symmetry): box and flaw
+level recall and precision, and the 3-D error of the found flaws (a true flaw is found
+within 3 mm), per series and summed over the seeds.
+
+    ... --accuracy [--sup-seeds 0-3] [--sim-seeds 0-2] [--series-dir DIR]
+
+The README's figures are those of ``--sup-seeds 0-13,20-23,30-33 --sim-seeds
+0-13,20-23,30-33`` (about 40 minutes, most of it generating the series; ``--series-dir``
+keeps them for the next run).
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import tempfile
@@ -65,7 +72,8 @@ def _flaw_figures(series, result, truth_positions):
     return scores, correct
 
 
-def _row(name, series, result, truth_positions=None, frames=None):
+def _row(name, series, result, truth_positions=None, frames=None, total=None):
+    """Print one series' figures; add them to ``total`` (a dict of lists) when given."""
     frames = result.frames if frames is None else frames
     truth = {f: series.ground_truth(f) for f in frames}
     b = evaluate_boxes(result.detections, truth, frames)
@@ -76,14 +84,40 @@ def _row(name, series, result, truth_positions=None, frames=None):
         text += (f" | flaws found {s.found}/{s.truth}, correct {correct}/{len(result.flaws)}"
                  f" | 3-D error mean {e.mean() if e.size else np.nan:.2f} max "
                  f"{e.max() if e.size else np.nan:.2f} mm, <= 1 mm: {(e <= 1).sum()}/{e.size}")
+        if total is not None:
+            for key, value in (("recall", b.recall), ("precision", b.precision),
+                               ("found", s.found), ("truth", s.truth),
+                               ("false", len(result.flaws) - correct),
+                               ("within_1mm", int((e <= 1).sum()))):
+                total.setdefault(key, []).append(value)
     print(text, flush=True)
 
 
-def accuracy(path: Path | None) -> None:
+def _summary(name, total):
+    if not total:
+        return
+    r, p = np.array(total["recall"]), np.array(total["precision"])
+    print(f"== {name}: {len(r)} series, flaws found {sum(total['found'])}/"
+          f"{sum(total['truth'])}, {sum(total['within_1mm'])} within 1 mm, "
+          f"{sum(total['false'])} false; boxes R {r.min():.2f}-{r.max():.2f} (mean "
+          f"{r.mean():.3f}), P {p.min():.2f}-{p.max():.2f} (mean {p.mean():.3f})", flush=True)
+
+
+def _seeds(text: str) -> list[int]:
+    """``"0-3,10"`` -> [0, 1, 2, 3, 10]."""
+    out: list[int] = []
+    for part in filter(None, text.split(",")):
+        low, _, high = part.partition("-")
+        out.extend(range(int(low), int(high or low) + 1))
+    return out
+
+
+def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -> None:
     from epiray.io.flaws import read_flaws
     from epiray.simulation import simulate_wheel_sequence, superimpose_flaws
 
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as scratch:
+        tmp = series_dir or Path(scratch)
         if path is not None and path.is_dir():
             series = load_gdxray(path)
             f = series.frames
@@ -97,28 +131,44 @@ def accuracy(path: Path | None) -> None:
                                  ("C0001 even, symmetry 5", f[1::2])):
                 result, _, _ = inspect_series(series, SYMMETRIC, frames=frames)
                 _row(name, series, result)
-            for seed in range(4):
+            totals: dict[str, dict] = {"": {}, ", symmetry 5": {}}
+            for seed in sup_seeds:
                 out = Path(tmp) / f"sup{seed}" / "C0001"
-                sim = superimpose_flaws(series, out, n_flaws=6, seed=seed, size_mm=(2.0, 6.0))
+                if not (out / "flaws.json").is_file():
+                    superimpose_flaws(series, out, n_flaws=6, seed=seed, size_mm=(2.0, 6.0))
                 sup = load_gdxray(out)
-                truth = np.array([fl.position_mm for fl in sim.flaws])
+                truth = np.array([r["position_mm"] for r in read_flaws(out / "flaws.json")])
                 for name, params in (("", None), (", symmetry 5", SYMMETRIC)):
                     result, _, _ = inspect_series(sup, params)
-                    _row(f"superimposed seed {seed}{name}", sup, result, truth)
-        for seed in range(3):
+                    _row(f"superimposed seed {seed}{name}", sup, result, truth,
+                         total=totals[name])
+            for name, total in totals.items():
+                _summary(f"superimposed{name}", total)
+        total: dict = {}
+        for seed in sim_seeds:
             out = Path(tmp) / f"sim{seed}" / "S0001"
-            simulate_wheel_sequence(out, n_frames=36, n_flaws=6, seed=seed, size_mm=(2.0, 8.0))
+            if not (out / "flaws.json").is_file():
+                simulate_wheel_sequence(out, n_frames=36, n_flaws=6, seed=seed,
+                                        size_mm=(2.0, 8.0))
             sim = load_gdxray(out)
             result, _, _ = inspect_series(sim)
             truth = np.array([r["position_mm"] for r in read_flaws(out / "flaws.json")])
-            _row(f"simulated seed {seed}", sim, result, truth)
+            _row(f"simulated seed {seed}", sim, result, truth, total=total)
+        _summary("simulated", total)
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--accuracy", action="store_true")
+    parser.add_argument("--sup-seeds", type=_seeds, default=_seeds("0-3"))
+    parser.add_argument("--sim-seeds", type=_seeds, default=_seeds("0-2"))
+    parser.add_argument("--series-dir", type=Path, default=None,
+                        help="keep the generated series here (and reuse them)")
+    args = parser.parse_args()
     root = os.environ.get("EPIRAY_GDXRAY")
     path = Path(root) / "C0001" if root else None
-    if "--accuracy" in sys.argv[1:]:
-        accuracy(path)
+    if args.accuracy:
+        accuracy(path, args.sup_seeds, args.sim_seeds, args.series_dir)
         return
     with tempfile.TemporaryDirectory() as tmp:
         if path is None or not path.is_dir():

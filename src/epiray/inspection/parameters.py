@@ -217,6 +217,13 @@ class InspectionParameters:
     weak_max_elongation: float = 1.5
     weak_min_contrast: float = 0.01
 
+    @property
+    def outlier_px(self) -> float:
+        """A view whose residual exceeds this is an outlier of its track and is dropped, px
+        (twice ``max_rms_px``): during refinement, and after the final centres against
+        references."""
+        return 2.0 * self.max_rms_px
+
     def to_dict(self) -> dict:
         """The parameters as a plain dict (for results.json)."""
         return asdict(self)

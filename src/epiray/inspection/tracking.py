@@ -11,7 +11,7 @@ strongest first and refined into tracks:
    ``search_radius_px`` and keep the views where its evidence reaches ``look_evidence`` (this
    is also the "look again" in views where single-view detection missed the flaw);
 2. triangulate the kept points through the full model, drop views whose residual exceeds
-   twice ``max_rms_px`` and repeat (twice);
+   ``outlier_px`` (twice ``max_rms_px``) and repeat (twice);
 3. accept the track as a flaw when it has ``min_views`` views, an RMS residual of at most
    ``max_rms_px``, and a 3-D point inside the casting volume;
 4. suppress every weaker hypothesis whose trajectory follows the track's within
@@ -235,7 +235,7 @@ def refine_track(views: ViewSet, frames: Sequence[FrameEvidence], point: np.ndar
                          "too few views")
         estimate, residuals = views.triangulate(seen, pixels)
         for _ in range(2):  # drop outlying views and re-triangulate
-            keep = residuals <= 2.0 * params.max_rms_px
+            keep = residuals <= params.outlier_px
             if keep.all() or keep.sum() < 2:
                 break
             seen, pixels, evidence = seen[keep], pixels[keep], evidence[keep]
@@ -448,8 +448,8 @@ def _final_point(views: ViewSet, track: Track, params: InspectionParameters,
     flaw-free references the centres of a real blob fit one 3-D point but in the odd view
     where the fit was pulled away (by a neighbouring flaw, or a seam); those of a
     coincidence fit none. So there the median residual decides
-    (``max_final_median_px``), and views off by more than twice ``max_rms_px`` are then
-    dropped as failed fits and the point refined without them.
+    (``max_final_median_px``), and views off by more than ``outlier_px`` are then dropped
+    as failed fits and the point refined without them.
     """
     start, _ = views.triangulate(track.views, track.pixels)
     track.position, track.residuals = views.robust_refine(track.views, track.pixels, start,
@@ -466,7 +466,7 @@ def _final_point(views: ViewSet, track: Track, params: InspectionParameters,
         track.reason = (f"median residual {median:.2f} px after the final centres "
                         f"(> {params.max_final_median_px})")
         return
-    keep = np.abs(track.residuals) <= 2.0 * params.max_rms_px
+    keep = np.abs(track.residuals) <= params.outlier_px
     if keep.all():
         return
     if keep.sum() < params.min_views:

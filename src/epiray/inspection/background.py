@@ -250,9 +250,8 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
             reference = np.maximum(reference, cv2.dilate(warped, kernel))
         valid = reference > _NONE / 2
         reference[~valid] = 0.0
-        difference = np.where(valid, log_images[v] - reference, np.float32(0.0))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            mean = np.where(count > 0, total / count, np.float32(np.nan)).astype(np.float32)
-        out.append(SymmetricBackground(reference, valid, copies, difference.astype(np.float32),
-                                       mean))
+        difference = np.where(valid, log_images[v] - reference,
+                              np.float32(0.0)).astype(np.float32, copy=False)
+        mean = np.divide(total, count, out=np.full(shape, np.nan, np.float32), where=count > 0)
+        out.append(SymmetricBackground(reference, valid, copies, difference, mean))
     return out

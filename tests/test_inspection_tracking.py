@@ -11,6 +11,7 @@ from epiray.geometry.volume import Box
 from epiray.inspection import C0001_VOLUME, evaluate_boxes, inspect_sequence
 from epiray.inspection.matching import match_pairs, rotation_angles
 from epiray.inspection.parameters import InspectionParameters
+from epiray.inspection.potential import LOG_UNITS
 from epiray.inspection.tracking import (
     Track,
     _final_point,
@@ -197,7 +198,7 @@ def _difference_images(n, shape, centre, sigma_xy, amplitude, seed):
     yy, xx = np.mgrid[: shape[0], : shape[1]]
     blob = amplitude * np.exp(-((xx - centre[0]) ** 2 / (2 * sigma_xy[0] ** 2)
                                 + (yy - centre[1]) ** 2 / (2 * sigma_xy[1] ** 2)))
-    return [np.exp(np.maximum(blob + rng.normal(0.0, 0.5, shape), 0.0) / 50.0)
+    return [np.exp(np.maximum(blob + rng.normal(0.0, 0.5, shape), 0.0) / LOG_UNITS)
             for _ in range(n)]
 
 
@@ -230,7 +231,6 @@ def test_weak_tracks_are_kept_only_when_their_detections_look_like_one_blob():
 
 def test_a_faint_flaw_entering_the_field_late_is_kept_only_as_a_weak_track():
     # One faint blob that enters the image in the 8th of 12 views: five views, score ~10.
-    from epiray.inspection.matching import match_pairs
     from epiray.inspection.potential import analyse_frame
     from epiray.inspection.tracking import score_hypotheses, track_flaws
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from epiray.inspection import C0001_VOLUME, evaluate_boxes, inspect_series
+from epiray.inspection import C0001_VOLUME, InspectionParameters, evaluate_boxes, inspect_series
 from epiray.inspection.ground_truth import link_ground_truth
 
 
@@ -57,3 +57,19 @@ def test_holdout_halves(c0001):
         s = evaluate_boxes(result.detections, truth, frames)
         # Measured: odd 1.000 / 0.980, even 0.918 / 0.849.
         assert s.recall >= 0.9 and s.precision >= 0.8
+
+
+def test_with_the_five_spokes_declared(c0001):
+    # Each view judged against its symmetric copies (--symmetry 5), same global parameters.
+    result, _, _ = inspect_series(c0001, InspectionParameters(symmetry_order=5))
+    truth = {f: c0001.ground_truth(f) for f in c0001.frames}
+    s = evaluate_boxes(result.detections, truth)
+    # Measured 0.980 / 0.980. With the plain local mean as the normaliser of the response
+    # (background_local_clip 0) the precision is 0.808: a faint blob beside an opening,
+    # not in the ground truth, is tracked through 21 views.
+    assert s.recall >= 0.95 and s.precision >= 0.95
+    found = np.array([f.position_mm for f in result.flaws])
+    for flaw in link_ground_truth(c0001):
+        gaps = [np.nanmedian(np.hypot(*(_projections(c0001, p, flaw.frames) - flaw.centres).T))
+                for p in found]
+        assert min(gaps) < 8.0

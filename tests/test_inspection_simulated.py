@@ -214,15 +214,16 @@ def test_superimposed_c0001_flaws_and_3d_error(c0001, superimposed):
 
 def test_superimposed_c0001_with_the_wheel_symmetry_declared(c0001, superimposed):
     # The same series judged against its symmetric copies (--symmetry 5): more synthetic
-    # flaws found and placed better. (On other seeds a non-repeating blob of C0001 that the
-    # ground truth does not list is reported too, which costs box precision.)
+    # flaws found and placed better. (With the plain local mean as the normaliser,
+    # background_local_clip 0, a faint non-repeating blob of C0001 beside an opening, which
+    # the ground truth does not list, is reported too on most seeds: here P 0.972.)
     sim, series, _ = superimposed
     result, _, _ = inspect_series(series, InspectionParameters(symmetry_order=5))
     truth = np.array([f.position_mm for f in sim.flaws])
     found = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
     scores = evaluate_flaws(found, truth)
     boxes = evaluate_boxes(result.detections, {f: series.ground_truth(f) for f in series.frames})
-    # Measured (seed 0): 6 of 6, 3-D error mean 0.61, max 0.97 mm; boxes R 0.977, P 0.972.
+    # Measured (seed 0): 6 of 6, 3-D error mean 0.64, max 0.97 mm; boxes R 0.983, P 0.989.
     assert scores.found >= 5 and sum(e <= 1.0 for e in scores.errors_mm) >= 5
-    assert boxes.recall >= 0.95 and boxes.precision >= 0.93
+    assert boxes.recall >= 0.95 and boxes.precision >= 0.98
 

@@ -7,7 +7,9 @@ those of the symmetric references (``copy_offset_deg``, ``background_*``, ``ghos
 ``local_window_sigmas``, ``max_final_rms_px``, ``max_final_median_px``, ``weak_*``,
 ``completeness_margin_px``, ``reference_centres``) on simulated wheel sequences (seeds 0-8)
 and C0001 with superimposed flaws (seeds 0-9), checked on eight more seeds of each (10-13,
-20-23) and measured on four generated after the last change (30-33; see
+20-23); ``reference_centres`` was measured on seeds 30-33, generated after it was written,
+and ``background_local_clip`` and ``weak_score`` were set on all of those and 40-43 and
+measured on 50-53, generated before them and not looked at until then (see
 ``benchmarks/inspection.py`` and the notes of issue 5).
 """
 
@@ -150,6 +152,14 @@ class InspectionParameters:
         Scales of the blob response where a view has a flaw-free reference (px). The part's
         structures are gone from the difference, so the large scales that large, faint pores
         need (sigma 9 px: a pore of about 6 mm at C0001's 4.2 px/mm) no longer let them in.
+    background_local_clip : float
+        Where a view has a flaw-free reference, the local mean that normalises the response
+        is taken over the response clipped at this many times its plain local mean (0: the
+        plain mean). In the difference to the reference little is left but flaws and seams:
+        a strong flaw, or a larger one beside a small one, would fill the neighbourhood it
+        is compared with, while seams spread over much of it still raise the mean. On the
+        C0001 frames with the symmetry declared this takes the tracked precision from 0.81
+        to 0.98 at the same recall; 2.5-4 measure the same (see the notes of issue 5).
     ghost_px : float
         With references from copy views, a track within this of a stronger flaw's symmetric
         copy (median over its views, px) is that flaw's ghost: the copy view's flaw, dark in
@@ -160,7 +170,8 @@ class InspectionParameters:
         views (entering or leaving the field at an end of the sequence) cannot reach
         ``min_score``, and what remains of the part in the difference (residual edges and
         seams) is elongated or no brighter than its surroundings. ``min_score``: no such
-        tier.
+        tier. It is the floor of the hypotheses refined at all (``candidate_fraction`` x
+        ``min_score``): no lower score is ever looked at.
     weak_max_elongation : float
         Largest median elongation (:func:`~epiray.inspection.features.region_features`) of
         such a weak track's detections in the difference: flaws measure 1.1-1.4, residual
@@ -212,8 +223,9 @@ class InspectionParameters:
     background_dilation_px: int = 1
     background_align_px: float = 4.0
     background_sigmas_px: tuple = (1.5, 2.5, 4.0, 6.0, 9.0)
+    background_local_clip: float = 3.0
     ghost_px: float = 16.0
-    weak_score: float = 6.5
+    weak_score: float = 5.5
     weak_max_elongation: float = 1.5
     weak_min_contrast: float = 0.01
 

@@ -10,7 +10,8 @@ beam, so a small, faint, bright blob. The response is built to see blobs and not
    down in *every* direction; a straight edge or a ramp (one eigenvalue near zero) gives
    nothing;
 3. divided by its mean over a ``local_window`` neighbourhood: a flaw must stand out from its
-   surroundings, which damps busy regions (curved edges, texture) where blobs are common;
+   surroundings, which damps busy regions (curved edges, texture) where blobs are common
+   (against flaw-free references, a winsorised mean: see ``background_local_clip``);
 4. turned into *evidence*: ``-log10`` of the fraction of the frame's casting pixels whose
    (tolerance-dilated) response is at least as high. Evidence is comparable between frames
    and series and is what the tracker accumulates (a random pixel has evidence 0.43 on
@@ -227,6 +228,7 @@ def analyse_frame(image: np.ndarray, params: InspectionParameters | None = None,
         mask = mask & cv2.erode(background.valid.astype(np.uint8),
                                 np.ones((5, 5), np.uint8)).astype(bool)
     sigmas = params.sigmas_px if background is None else params.background_sigmas_px
+    clip = 0.0 if background is None else params.background_local_clip
     half = None
     for sigma in sigmas:  # the best of a few scales: flaws differ in size
         if sigma >= HALF_RESOLUTION_SIGMA:
@@ -241,8 +243,15 @@ def analyse_frame(image: np.ndarray, params: InspectionParameters | None = None,
         floor = float(raw[mask].mean()) if mask.any() else 1.0
         # The neighbourhood grows with the scale: a large flaw must not fill its own window.
         side = max(window, int(params.local_window_sigmas * sigma) | 1)
-        normalised = raw / (cv2.blur(raw, (side, side))
-                            + np.float32(params.response_floor * floor + 1e-6))
+        offset = np.float32(params.response_floor * floor + 1e-6)
+        local = cv2.blur(raw, (side, side)) + offset
+        if clip > 0:
+            # Winsorised: a strong blob (the flaw itself, or a larger one beside it) counts
+            # at most ``clip`` times the plain local mean, so that it does not fill the
+            # neighbourhood it is compared with; seams and texture, spread over much of
+            # the window, still raise the mean as before.
+            local = cv2.blur(cv2.min(raw, local * np.float32(clip)), (side, side)) + offset
+        normalised = raw / local
         if params.scale_quantile > 0 and mask.any():
             # Each scale in units of its own upper quantile over the casting: a large, faint
             # flaw competes with the large-scale noise, not with the fine-scale noise.

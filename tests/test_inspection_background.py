@@ -99,7 +99,8 @@ def test_exact_step_is_independent_of_the_plane(wheel_views):
                     align_px=0.0)[2][0]
     both = a.valid & b.valid
     assert both.sum() > 0.9 * a.valid.sum()
-    assert np.abs(a.log_image - b.log_image)[both].max() < 0.05
+    # the same view minus either reference: the references agree
+    assert np.abs(a.difference - b.difference)[both].max() < 0.05
 
 
 def test_a_copy_two_degrees_off_leaves_edges_that_the_blob_response_ignores(wheel_views):

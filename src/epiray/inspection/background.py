@@ -41,25 +41,27 @@ _FLOW = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
 
 @dataclass
 class SymmetricBackground:
-    """A view's predicted flaw-free log image.
+    """A view's predicted flaw-free log image, kept as the view's difference to it.
+
+    The reference itself (the brightest aligned copy, grey-dilated) is not kept: it is the
+    view's log image minus ``difference`` where ``valid``, and a sequence holds one of these
+    per view.
 
     Attributes
     ----------
-    log_image : ndarray, float32, (H, W)
-        The reference in the units of :func:`epiray.inspection.potential.log_grey`.
     valid : ndarray of bool, (H, W)
         Pixels that at least one copy covers with casting material.
     copies : list of tuple (int, int, float)
         ``(view index, symmetry step k, angular offset in degrees)`` of each copy used.
     difference : ndarray, float32, (H, W)
-        The view's log image minus the reference where ``valid``, 0 elsewhere: flaws are
-        positive, the part's structures are gone.
+        The view's log image minus the reference where ``valid``, 0 elsewhere, in the units
+        of :func:`epiray.inspection.potential.log_grey`: flaws are positive, the part's
+        structures are gone.
     mean_log_image : ndarray, float32, (H, W)
         The plain mean of the aligned copies (not dilated), NaN where none covers the
         pixel: what the view shows without flaws, edges where they are, for fitting centres.
     """
 
-    log_image: np.ndarray
     valid: np.ndarray
     copies: list
     difference: np.ndarray
@@ -249,9 +251,8 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
             warped[~covered] = _NONE
             reference = np.maximum(reference, cv2.dilate(warped, kernel))
         valid = reference > _NONE / 2
-        reference[~valid] = 0.0
         difference = np.where(valid, log_images[v] - reference,
                               np.float32(0.0)).astype(np.float32, copy=False)
         mean = np.divide(total, count, out=np.full(shape, np.nan, np.float32), where=count > 0)
-        out.append(SymmetricBackground(reference, valid, copies, difference, mean))
+        out.append(SymmetricBackground(valid, copies, difference, mean))
     return out

@@ -38,6 +38,7 @@ from epiray.io import load_gdxray
 from timing import best_time, run_timed
 
 REPEATS = 5
+FEW_VIEWS = 10  # a flaw in fewer frames entered or left the field at an end of the sequence
 SYMMETRIC = InspectionParameters(symmetry_order=5)
 
 
@@ -72,8 +73,13 @@ def _flaw_figures(series, result, truth_positions):
     return scores, correct
 
 
-def _row(name, series, result, truth_positions=None, frames=None, total=None):
-    """Print one series' figures; add them to ``total`` (a dict of lists) when given."""
+def _row(name, series, result, truth_positions=None, frames=None, total=None,
+         truth_views=None):
+    """Print one series' figures; add them to ``total`` (a dict of lists) when given.
+
+    ``truth_views``: for each true flaw, the number of frames its ground truth lists; the
+    totals then count flaws seen in fewer than ``FEW_VIEWS`` frames apart.
+    """
     frames = result.frames if frames is None else frames
     truth = {f: series.ground_truth(f) for f in frames}
     b = evaluate_boxes(result.detections, truth, frames)
@@ -90,7 +96,23 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None):
                                ("false", len(result.flaws) - correct),
                                ("within_1mm", int((e <= 1).sum()))):
                 total.setdefault(key, []).append(value)
+            if truth_views is not None and len(truth_positions):
+                found = _found_each(result, truth_positions)
+                few = np.asarray(truth_views) < FEW_VIEWS
+                for key, value in (("few_truth", few.sum()), ("few_found", found[few].sum()),
+                                   ("many_truth", (~few).sum()),
+                                   ("many_found", found[~few].sum())):
+                    total.setdefault(key, []).append(int(value))
     print(text, flush=True)
+
+
+def _found_each(result, truth_positions) -> np.ndarray:
+    """Whether each true flaw has an accepted flaw within 3 mm (as ``evaluate_flaws``)."""
+    found = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
+    if not len(found):
+        return np.zeros(len(truth_positions), bool)
+    gaps = np.linalg.norm(truth_positions[:, None] - found[None], axis=2)
+    return gaps.min(axis=1) <= 3.0
 
 
 def _summary(name, total):
@@ -101,6 +123,10 @@ def _summary(name, total):
           f"{sum(total['truth'])}, {sum(total['within_1mm'])} within 1 mm, "
           f"{sum(total['false'])} false; boxes R {r.min():.2f}-{r.max():.2f} (mean "
           f"{r.mean():.3f}), P {p.min():.2f}-{p.max():.2f} (mean {p.mean():.3f})", flush=True)
+    if "few_truth" in total:
+        print(f"   seen in {FEW_VIEWS} frames or more: {sum(total['many_found'])}/"
+              f"{sum(total['many_truth'])} found; in fewer (an end of the sequence): "
+              f"{sum(total['few_found'])}/{sum(total['few_truth'])}", flush=True)
 
 
 def _seeds(text: str) -> list[int]:
@@ -112,8 +138,16 @@ def _seeds(text: str) -> list[int]:
     return out
 
 
-def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -> None:
+def _truth(path: Path) -> tuple[np.ndarray, list[int]]:
+    """The true flaws of a series' flaws.json: centres (F, 3) mm, and frames each is in."""
     from epiray.io.flaws import read_flaws
+
+    records = read_flaws(path)
+    return (np.array([r["position_mm"] for r in records]).reshape(-1, 3),
+            [len(r.get("frames", ())) for r in records])
+
+
+def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -> None:
     from epiray.simulation import simulate_wheel_sequence, superimpose_flaws
 
     with tempfile.TemporaryDirectory() as scratch:
@@ -137,11 +171,11 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -
                 if not (out / "flaws.json").is_file():
                     superimpose_flaws(series, out, n_flaws=6, seed=seed, size_mm=(2.0, 6.0))
                 sup = load_gdxray(out)
-                truth = np.array([r["position_mm"] for r in read_flaws(out / "flaws.json")])
+                truth, views = _truth(out / "flaws.json")
                 for name, params in (("", None), (", symmetry 5", SYMMETRIC)):
                     result, _, _ = inspect_series(sup, params)
                     _row(f"superimposed seed {seed}{name}", sup, result, truth,
-                         total=totals[name])
+                         total=totals[name], truth_views=views)
             for name, total in totals.items():
                 _summary(f"superimposed{name}", total)
         total: dict = {}
@@ -152,8 +186,8 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -
                                         size_mm=(2.0, 8.0))
             sim = load_gdxray(out)
             result, _, _ = inspect_series(sim)
-            truth = np.array([r["position_mm"] for r in read_flaws(out / "flaws.json")])
-            _row(f"simulated seed {seed}", sim, result, truth, total=total)
+            truth, views = _truth(out / "flaws.json")
+            _row(f"simulated seed {seed}", sim, result, truth, total=total, truth_views=views)
         _summary("simulated", total)
 
 

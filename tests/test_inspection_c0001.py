@@ -26,13 +26,17 @@ def test_box_level_targets_after_tracking(c0001, c0001_result):
 
 
 def test_every_physical_flaw_is_found_once(c0001, c0001_result):
-    physical = link_ground_truth(c0001)
+    _assert_each_physical_flaw_found_once(c0001, c0001_result)
+
+
+def _assert_each_physical_flaw_found_once(series, result):
+    physical = link_ground_truth(series)
     assert len(physical) == 6
-    found = np.array([f.position_mm for f in c0001_result.flaws])
+    found = np.array([f.position_mm for f in result.flaws])
     assert len(found) == len(physical)
     for flaw in physical:
         # one of the found points follows this flaw's boxes (hand drawn, up to 38 px wide)
-        gaps = [np.nanmedian(np.hypot(*(_projections(c0001, p, flaw.frames) - flaw.centres).T))
+        gaps = [np.nanmedian(np.hypot(*(_projections(series, p, flaw.frames) - flaw.centres).T))
                 for p in found]
         assert min(gaps) < 8.0
 
@@ -68,8 +72,4 @@ def test_with_the_five_spokes_declared(c0001):
     # (background_local_clip 0) the precision is 0.808: a faint blob beside an opening,
     # not in the ground truth, is tracked through 21 views.
     assert s.recall >= 0.95 and s.precision >= 0.95
-    found = np.array([f.position_mm for f in result.flaws])
-    for flaw in link_ground_truth(c0001):
-        gaps = [np.nanmedian(np.hypot(*(_projections(c0001, p, flaw.frames) - flaw.centres).T))
-                for p in found]
-        assert min(gaps) < 8.0
+    _assert_each_physical_flaw_found_once(c0001, result)

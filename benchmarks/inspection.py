@@ -107,12 +107,11 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
 
 
 def _found_each(result, truth_positions) -> np.ndarray:
-    """Whether each true flaw has an accepted flaw within 3 mm (as ``evaluate_flaws``)."""
+    """Whether each true flaw is found (``evaluate_flaws`` on it alone), bool (F,)."""
+    from epiray.inspection.evaluation import evaluate_flaws
+
     found = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
-    if not len(found):
-        return np.zeros(len(truth_positions), bool)
-    gaps = np.linalg.norm(truth_positions[:, None] - found[None], axis=2)
-    return gaps.min(axis=1) <= 3.0
+    return np.array([evaluate_flaws(found, t[None]).found == 1 for t in truth_positions])
 
 
 def _summary(name, total):

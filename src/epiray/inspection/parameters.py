@@ -154,14 +154,15 @@ class InspectionParameters:
         need (sigma 9 px: a pore of about 6 mm at C0001's 4.2 px/mm) no longer let them in.
     background_local_clip : float
         Where a view has a flaw-free reference, the local mean that normalises the response
-        is taken over the response clipped at this many times its plain local mean (0: the
-        plain mean). In the difference to the reference little is left but flaws and seams:
-        a compact blob raises the mean it is divided by (its own, or that of a small flaw
-        beside it) by little, while a seam spread over the window raises it as before, so
-        a faint blob along a seam ranks lower than an isolated one. On the C0001 frames with the
-        symmetry declared the tracked precision goes from 0.81 to 0.98 at the same recall,
-        and the 15 false flaws of 22 superimposed series (all one faint blob beside an
-        opening) go; 2.5-4 measure the same (see the notes of issue 5).
+        is taken over the response clipped at this many times the plain normaliser (its
+        local mean plus the ``response_floor`` term; 0: the plain one). In the difference to
+        the reference little is left but flaws and seams: a compact blob raises the mean it
+        is divided by (its own, or that of a small flaw beside it) by little, while a seam
+        spread over the window raises it as before, so a faint blob along a seam ranks lower
+        than an isolated one. On the C0001 frames with the symmetry declared the tracked
+        precision goes from 0.81 to 0.98 at the same recall, and the 15 false flaws of 22
+        superimposed series (all one faint blob beside an opening) go; 2.5-4 measure the
+        same (see the notes of issue 5).
     ghost_px : float
         With references from copy views, a track within this of a stronger flaw's symmetric
         copy (median over its views, px) is that flaw's ghost: the copy view's flaw, dark in

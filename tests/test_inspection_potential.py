@@ -6,7 +6,7 @@ import numpy as np
 
 from epiray.inspection.features import boxes_around, fit_blob_centre, region_features
 from epiray.inspection.parameters import InspectionParameters
-from epiray.inspection.potential import analyse_frame, blob_response, casting_mask
+from epiray.inspection.potential import LOG_UNITS, analyse_frame, blob_response, casting_mask
 from inspection_synth import blob
 
 
@@ -87,7 +87,7 @@ def _flaw_beside_an_edge(edge_x: float):
     """A wheel-like log image: a blurred step edge at ``edge_x`` and a flaw 3 px beside it.
 
     Returns the grey image, its flaw-free reference (the same edge 0.5 px away, as an
-    imperfectly aligned copy shows it, in the 50-per-e-fold units of the pipeline) and the
+    imperfectly aligned copy shows it, in the pipeline's ``LOG_UNITS``) and the
     flaw's true centre.
     """
     yy, xx = np.mgrid[:64, :64].astype(float)
@@ -96,7 +96,7 @@ def _flaw_beside_an_edge(edge_x: float):
     flaw = 0.12 * np.exp(-((xx - centre[0]) ** 2 + (yy - centre[1]) ** 2) / (2 * 3.0 ** 2))
     noise = np.random.default_rng(5).normal(0.0, 0.004, xx.shape)
     image = np.exp(4.0 + edge + flaw + noise) - 1.0
-    reference = 50.0 * (4.0 + 0.5 * np.tanh((xx - edge_x - 0.5) / 3.0))
+    reference = LOG_UNITS * (4.0 + 0.5 * np.tanh((xx - edge_x - 0.5) / 3.0))
     return image, reference, np.array(centre)
 
 

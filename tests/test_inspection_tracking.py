@@ -15,6 +15,7 @@ from epiray.inspection.potential import LOG_UNITS
 from epiray.inspection.tracking import (
     Track,
     _final_point,
+    _reject_ghosts,
     _weak_track_test,
     completeness,
     merge_tracks,
@@ -306,6 +307,34 @@ def test_structures_repeating_with_the_part_are_rejected():
     # the lone flaw (no copies) survives
     assert np.min(np.linalg.norm(np.array([f.position_mm for f in known.flaws])
                                  - TRUE_POINTS[0], axis=1)) < 1.0
+
+
+def test_a_ghost_is_only_of_a_track_that_stays_a_flaw():
+    # Against references from copy views, a flaw of a copy view leaves a ghost at the flaw's
+    # symmetric copy. A track there is rejected when the stronger track is a flaw in the
+    # end, and kept when that track fails its own final test (it then leaves no ghost).
+    from epiray.inspection.structures import symmetric_copies
+
+    views = ViewSet(HyperbolicModel.c0001(), synthetic_poses(12))
+    params = InspectionParameters(symmetry_order=5)
+    source = TRUE_POINTS[0]
+    copy = symmetric_copies(source, 5)[0]
+    seen = np.arange(6)
+
+    def track(point, score, shift=(0.0, 0.0)):
+        pixels = views.project(point[None], seen)[:, 0] + shift
+        return Track(point, seen, pixels, np.full(6, 3.0), np.zeros(6), score, True)
+
+    for source_stays in (True, False):
+        strong, beside, apart = (track(source, 30.0), track(copy, 10.0, (6.0, -5.0)),
+                                 track(copy, 10.0, (30.0, 0.0)))
+        if not source_stays:
+            strong.accepted, strong.reason = False, "median residual 3.1 px"
+        _reject_ghosts(views, [beside, strong, apart], params)
+        assert beside.accepted is not source_stays
+        assert source_stays is ("ghost" in beside.reason)
+        assert apart.accepted  # 30 px from the copy: no ghost of it
+        assert strong.accepted is source_stays
 
 
 def test_position_sigma_matches_the_spread_of_noisy_triangulations():

@@ -16,13 +16,13 @@ strongest first and refined into tracks:
    ``max_rms_px``, and a 3-D point inside the casting volume;
 4. suppress every weaker hypothesis whose trajectory follows the track's within
    ``duplicate_px``;
-5. with a known symmetry, reject structures (their rotated copies show evidence too) and,
-   against references from copy views, the ghosts of stronger flaws; fit the final
-   sub-pixel centres and reject a track whose centres then fit no point
+5. with a known symmetry, reject structures (their rotated copies show evidence too); fit
+   the final sub-pixel centres and reject a track whose centres then fit no point
    (``max_final_rms_px``; against references ``max_final_median_px``, dropping the views
    whose fit failed). Against references, a track scoring from ``weak_score`` up to
    ``min_score`` (a flaw seen in only five to nine views, at an end of the sequence) is kept
-   when its detections look like one round blob brighter than its ring.
+   when its detections look like one round blob brighter than its ring, and last the ghosts
+   of stronger flaws are rejected (of those still flaws then).
 
 The cost is (hypotheses) x (window views): linear in the number of frames.
 """
@@ -318,10 +318,11 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
     Accepted tracks get final sub-pixel centres (a Gaussian-on-a-plane fit to the image when
     ``images``, aligned with ``views``, are given) and a triangulation minimising the pixel
     reprojection error through the full model. ``with_references``: the evidence (and the
-    ``images``) are differences to references from symmetric copy views, so the ghosts of
-    flaws (:func:`~epiray.inspection.structures.ghost_of`) are rejected too, the final
-    centres are judged on their median residual and each detection's own size is searched
-    over ``params.background_sigmas_px`` (else ``params.centre_sigmas_px``). With
+    ``images``) are differences to references from symmetric copy views, so the final
+    centres are judged on their median residual, each detection's own size is searched
+    over ``params.background_sigmas_px`` (else ``params.centre_sigmas_px``) and, last, the
+    ghosts of the tracks still flaws then
+    (:func:`~epiray.inspection.structures.ghost_of`) are rejected too. With
     ``raw_images`` and ``mean_references`` (per view the mean of its aligned copies, or
     None; :class:`~epiray.inspection.background.SymmetricBackground`) and
     ``params.reference_centres``, an accepted track's centres are then fitted again on the
@@ -357,15 +358,6 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
                     track.accepted = False
                     track.reason = (f"repeats every {360 / params.symmetry_order:.0f} deg "
                                     f"(copy evidence {ratio:.0%}): a structure of the part")
-        if with_references:  # ghosts of stronger flaws from the copy views' references
-            kept: list[Track] = []
-            for track in sorted((t for t in tracks if t.accepted), key=lambda t: -t.score):
-                if ghost_of(views, track, kept, params.symmetry_order,
-                            params.ghost_px) is None:
-                    kept.append(track)
-                else:
-                    track.accepted = False
-                    track.reason = "a stronger flaw's symmetric copy (its ghost in the references)"
     centre_sigmas = (params.background_sigmas_px if with_references
                      else params.centre_sigmas_px)
     for track in tracks:  # final sub-pixel centres and non-linear triangulation
@@ -395,7 +387,27 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
                     and mean_references is not None):
                 _reference_position(views, track, raw_images, mean_references, sigma, window,
                                     params.robust_px)
+    if with_references and params.symmetry_order > 1:
+        _reject_ghosts(views, tracks, params)
     return tracks
+
+
+def _reject_ghosts(views: ViewSet, tracks: Sequence[Track],
+                   params: InspectionParameters) -> None:
+    """Reject the accepted tracks that are a stronger flaw's ghost in the references.
+
+    Taken strongest first, after the final centres and their tests: only a track that is a
+    flaw in the end leaves a ghost (a real flaw beside the symmetric copy of a track that
+    then fails its final test is no ghost of anything), and its final point is the better
+    one to rotate.
+    """
+    kept: list[Track] = []
+    for track in sorted((t for t in tracks if t.accepted), key=lambda t: -t.score):
+        if ghost_of(views, track, kept, params.symmetry_order, params.ghost_px) is None:
+            kept.append(track)
+        else:
+            track.accepted = False
+            track.reason = "a stronger flaw's symmetric copy (its ghost in the references)"
 
 
 def _reference_position(views: ViewSet, track: Track, raw_images: Sequence[np.ndarray],

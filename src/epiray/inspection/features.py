@@ -129,7 +129,13 @@ def boxes_around(centres: np.ndarray, radius_px: np.ndarray, shape: tuple[int, i
     return boxes
 
 
-def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0, radius: int = 7,
+# Half-side of the window fitted by fit_blob_centre unless the blob's scale asks for more, px:
+# a 2 px Gaussian and the plane under it.
+FIT_RADIUS_PX = 7
+
+
+def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0,
+                    radius: int = FIT_RADIUS_PX,
                     iterations: int = 12, fit_sigma: bool = False,
                     reference: np.ndarray | None = None) -> np.ndarray:
     """Sub-pixel centre of a blob: least-squares fit of a Gaussian on a sloping plane.

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .features import fit_blob_centre, region_features, scale_space_centre
+from .features import FIT_RADIUS_PX, fit_blob_centre, region_features, scale_space_centre
 from .matching import Hypotheses
 from .parameters import InspectionParameters
 from .potential import FrameEvidence
@@ -364,7 +364,7 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
         if track.accepted:
             track.pixels = np.array([_precise_centre(frames[k], x)
                                      for k, x in zip(track.views, track.pixels, strict=True)])
-            sigma, window = params.fit_sigma_px, 7
+            sigma, window = params.fit_sigma_px, FIT_RADIUS_PX
             if images is not None and centre_sigmas:
                 # The flaw's own scale (the strongest blob over scales near the detection,
                 # median over the track) sets the Gaussian fitted for the final centre: a
@@ -373,7 +373,7 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
                                             params.centre_search_px)
                          for k, x in zip(track.views, track.pixels, strict=True)]
                 sigma = max(params.fit_sigma_px, float(np.median([f[1] for f in found])))
-                window = int(np.clip(np.ceil(2.5 * sigma), 7, 20))
+                window = int(np.clip(np.ceil(2.5 * sigma), FIT_RADIUS_PX, 20))
                 track.pixels = np.array([fit_blob_centre(images[k], f[0], sigma, window)
                                          for k, f in zip(track.views, found, strict=True)])
             elif images is not None:

@@ -309,10 +309,12 @@ def test_structures_repeating_with_the_part_are_rejected():
                                  - TRUE_POINTS[0], axis=1)) < 1.0
 
 
-def test_a_ghost_is_only_of_a_track_that_stays_a_flaw():
+def test_a_ghost_is_only_of_a_stronger_track_that_stays_a_flaw():
     # Against references from copy views, a flaw of a copy view leaves a ghost at the flaw's
     # symmetric copy. A track there is rejected when the stronger track is a flaw in the
-    # end, and kept when that track fails its own final test (it then leaves no ghost).
+    # end and brighter in its views, and kept when that track fails its own final test (it
+    # then leaves no ghost) or when the track is the brighter of the two (a real flaw that
+    # happens to lie beside the copy).
     from epiray.inspection.structures import symmetric_copies
 
     views = ViewSet(HyperbolicModel.c0001(), synthetic_poses(12))
@@ -321,19 +323,20 @@ def test_a_ghost_is_only_of_a_track_that_stays_a_flaw():
     copy = symmetric_copies(source, 5)[0]
     seen = np.arange(6)
 
-    def track(point, score, shift=(0.0, 0.0)):
+    def track(point, score, evidence, shift=(0.0, 0.0)):
         pixels = views.project(point[None], seen)[:, 0] + shift
-        return Track(point, seen, pixels, np.full(6, 3.0), np.zeros(6), score, True)
+        return Track(point, seen, pixels, np.full(6, evidence), np.zeros(6), score, True)
 
     for source_stays in (True, False):
-        strong, beside, apart = (track(source, 30.0), track(copy, 10.0, (6.0, -5.0)),
-                                 track(copy, 10.0, (30.0, 0.0)))
+        strong, beside = track(source, 30.0, 3.0), track(copy, 10.0, 2.2, (6.0, -5.0))
+        apart, brighter = track(copy, 10.0, 2.2, (30.0, 0.0)), track(copy, 9.0, 3.5, (6.0, 5.0))
         if not source_stays:
             strong.accepted, strong.reason = False, "median residual 3.1 px"
-        _reject_ghosts(views, [beside, strong, apart], params)
+        _reject_ghosts(views, [beside, strong, apart, brighter], params)
         assert beside.accepted is not source_stays
         assert source_stays is ("ghost" in beside.reason)
         assert apart.accepted  # 30 px from the copy: no ghost of it
+        assert brighter.accepted  # brighter than the flaw whose copy it lies beside
         assert strong.accepted is source_stays
 
 

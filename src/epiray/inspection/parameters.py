@@ -8,9 +8,10 @@ those of the symmetric references (``copy_offset_deg``, ``background_*``, ``ghos
 ``completeness_margin_px``, ``reference_centres``) on simulated wheel sequences (seeds 0-8)
 and C0001 with superimposed flaws (seeds 0-9), checked on eight more seeds of each (10-13,
 20-23); ``reference_centres`` was measured on seeds 30-33, generated after it was written,
-and ``background_local_clip`` and ``weak_score`` were set on all of those and 40-43 and
-measured on 50-53, generated before them and not looked at until then (see
-``benchmarks/inspection.py`` and the notes of issue 5).
+``background_local_clip`` and ``weak_score`` were set on all of those and 40-43 and
+measured on 50-53, generated before them and not looked at until then, and the two
+conditions of a ghost (see ``ghost_px``) likewise on 60-63 (see ``benchmarks/inspection.py``
+and the notes of issue 5).
 """
 
 from __future__ import annotations
@@ -164,9 +165,11 @@ class InspectionParameters:
         superimposed series (all one faint blob beside an opening) go; 2.5-4 measure the
         same (see the notes of issue 5).
     ghost_px : float
-        With references from copy views, a track within this of a stronger flaw's symmetric
-        copy (median over its views, px) is that flaw's ghost: the copy view's flaw, dark in
-        the difference, can leave a bright strip beside it (a flaw's radius plus a margin).
+        With references from copy views, a track within this of the symmetric copy of a
+        stronger flaw (median over its views, px), and fainter than that flaw (median
+        evidence), is its ghost: the copy view's flaw, dark in the difference, can leave a
+        bright strip beside it (a flaw's radius plus a margin). Only tracks that stay flaws
+        after their final centres leave ghosts.
     weak_score : float
         With references from copy views, a track scoring from this up to ``min_score`` is a
         flaw too when its detections look like one blob: a flaw seen in only five to nine

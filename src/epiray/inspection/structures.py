@@ -69,7 +69,8 @@ def ghost_of(views: ViewSet, track, stronger: Sequence, order: int, radius_px: f
     its rim beside an edge can hold a faint bright response, and since the flaw is a 3-D
     point so is that ghost (the flaw rotated by a symmetry step). A track whose detections
     lie, median over its views, within ``radius_px`` of a stronger track's copy is that
-    track's ghost.
+    track's ghost, if it is also the fainter of the two in its views (median evidence): a
+    rim is, a real flaw that happens to lie beside the copy need not be.
 
     Parameters
     ----------
@@ -86,7 +87,10 @@ def ghost_of(views: ViewSet, track, stronger: Sequence, order: int, radius_px: f
     -------
     int or None
     """
+    own = np.median(track.evidence)
     for index, other in enumerate(stronger):
+        if np.median(other.evidence) <= own:
+            continue
         copies = symmetric_copies(other.position, order, centre)
         x = views.project(copies, track.views)  # (V, C, 2)
         with np.errstate(invalid="ignore"):

@@ -21,8 +21,9 @@ strongest first and refined into tracks:
    (``max_final_rms_px``; against references ``max_final_median_px``, dropping the views
    whose fit failed). Against references, a track scoring from ``weak_score`` up to
    ``min_score`` (a flaw seen in only five to nine views, at an end of the sequence) is kept
-   when its detections look like one round blob brighter than its ring, and last the ghosts
-   of stronger flaws are rejected (of those still flaws then).
+   when its detections look like one round blob brighter than its ring. Last, against
+   references, a track is dropped as the ghost of a stronger and brighter flaw that is
+   still accepted then.
 
 The cost is (hypotheses) x (window views): linear in the number of frames.
 """
@@ -321,8 +322,8 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
     ``images``) are differences to references from symmetric copy views, so the final
     centres are judged on their median residual, each detection's own size is searched
     over ``params.background_sigmas_px`` (else ``params.centre_sigmas_px``) and, last, the
-    ghosts of the tracks still flaws then
-    (:func:`~epiray.inspection.structures.ghost_of`) are rejected too. With
+    ghosts (:func:`~epiray.inspection.structures.ghost_of`) of the tracks still accepted
+    then are rejected too. With
     ``raw_images`` and ``mean_references`` (per view the mean of its aligned copies, or
     None; :class:`~epiray.inspection.background.SymmetricBackground`) and
     ``params.reference_centres``, an accepted track's centres are then fitted again on the

@@ -10,8 +10,10 @@ and C0001 with superimposed flaws (seeds 0-9), checked on eight more seeds of ea
 20-23); ``reference_centres`` was measured on seeds 30-33, generated after it was written,
 ``background_local_clip`` and ``weak_score`` were set on all of those and 40-43 and
 measured on 50-53, generated before them and not looked at until then, and the two
-conditions of a ghost (see ``ghost_px``) likewise on 60-63 (see ``benchmarks/inspection.py``
-and the notes of issue 5).
+conditions of a ghost (see ``ghost_px``) likewise on 60-63; ``joint_point`` was written on
+the failures of seeds 0-13, 20-23, 30-33 and 40-43, checked on 50-53 and 60-63 and
+measured on 70-73, generated after it was written (see ``benchmarks/inspection.py`` and the
+notes of issue 5).
 """
 
 from __future__ import annotations
@@ -129,6 +131,17 @@ class InspectionParameters:
         the background, and triangulate those. The positive part of the difference to the
         dilated reference, on which the track was judged, loses the part of a flaw that
         overlaps a seam along an edge, and its centre moves away from the edge.
+    joint_point : bool
+        With ``reference_centres``: last, fit the track's 3-D point to the windows of all its
+        views at once (one Gaussian blob on each view's background and reference; its
+        scale, from ``background_sigmas_px`` but at least ``fit_sigma_px``, chosen by the
+        likelihood ratio over all views; see :mod:`epiray.inspection.multiview_fit`). The
+        per-view centres of a faint flaw are each off by a pixel or two, and a pixel is
+        2-3 mm of depth here.
+    joint_max_move_px : float
+        The joint fit is kept only when it moves the point's projections by at most this
+        (median over the views, px) from the per-view point: further, it has slid onto
+        something else.
     symmetry_order : int
         Knowledge of the part: it repeats every ``360 / symmetry_order`` degrees about the
         casting z axis (a 5-spoke wheel: 5). A track whose symmetric copies show evidence too
@@ -222,6 +235,8 @@ class InspectionParameters:
     centre_search_px: float = 6.0
     robust_px: float = 1.0
     reference_centres: bool = True
+    joint_point: bool = True
+    joint_max_move_px: float = 4.0
     symmetry_order: int = 0
     symmetry_ratio: float = 0.5
     copy_offset_deg: float = 3.0

@@ -21,9 +21,11 @@ strongest first and refined into tracks:
    (``max_final_rms_px``; against references ``max_final_median_px``, dropping the views
    whose fit failed). Against references, a track scoring from ``weak_score`` up to
    ``min_score`` (a flaw seen in only five to nine views, at an end of the sequence) is kept
-   when its detections look like one round blob brighter than its ring. Last, against
-   references, a track is dropped as the ghost of a stronger and brighter flaw that is
-   still accepted then.
+   when its detections look like one round blob brighter than its ring. An accepted
+   track's centres are fitted again on the raw images against the mean references, and its
+   point fitted to all its views' windows at once (:mod:`epiray.inspection.multiview_fit`).
+   Last, against references, a track is dropped as the ghost of a stronger and brighter flaw
+   that is still accepted then.
 
 The cost is (hypotheses) x (window views): linear in the number of frames.
 """
@@ -38,6 +40,7 @@ import numpy as np
 
 from .features import FIT_RADIUS_PX, fit_blob_centre, region_features, scale_space_centre
 from .matching import Hypotheses
+from .multiview_fit import blob_scale, fit_blob_point
 from .parameters import InspectionParameters
 from .potential import FrameEvidence
 from .structures import copy_evidence_ratio, ghost_of
@@ -327,8 +330,9 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
     ``raw_images`` and ``mean_references`` (per view the mean of its aligned copies, or
     None; :class:`~epiray.inspection.background.SymmetricBackground`) and
     ``params.reference_centres``, an accepted track's centres are then fitted again on the
-    raw images against those references and its point triangulated from them; what decided
-    its acceptance is left as it was.
+    raw images against those references and its point triangulated from them, then (with
+    ``params.joint_point``) fitted to all its views' windows at once; what decided its
+    acceptance is left as it was.
 
     Returns
     -------
@@ -387,7 +391,7 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
             if (track.accepted and params.reference_centres and raw_images is not None
                     and mean_references is not None):
                 _reference_position(views, track, raw_images, mean_references, sigma, window,
-                                    params.robust_px)
+                                    params)
     if with_references and params.symmetry_order > 1:
         _reject_ghosts(views, tracks, params)
     return tracks
@@ -413,20 +417,39 @@ def _reject_ghosts(views: ViewSet, tracks: Sequence[Track],
 
 def _reference_position(views: ViewSet, track: Track, raw_images: Sequence[np.ndarray],
                         mean_references: Sequence[np.ndarray | None], sigma: float,
-                        window: int, robust_px: float) -> None:
-    """Fit an accepted track's centres on the raw images against the mean references.
+                        window: int, params: InspectionParameters) -> None:
+    """Fit an accepted track's centres on the raw images against the mean references, then
+    (``params.joint_point``) its point to all those views' windows at once.
 
     The positive part of the difference to the dilated reference clips the part of a flaw
     that lies over a seam along an edge; measured on simulated wheels, that moved centres
     1-4 px away from the edge and the 3-D point by up to 2.7 mm. Views without a reference
-    keep their centre.
+    keep their centre. On a faint flaw each per-view centre is still off by a pixel or two,
+    which is millimetres of depth; the joint fit (:mod:`epiray.inspection.multiview_fit`)
+    explains every window with one point and one blob scale, chosen over all views.
     """
     track.pixels = np.array([
         x if mean_references[k] is None else
         fit_blob_centre(raw_images[k], x, sigma, window, reference=mean_references[k])
         for k, x in zip(track.views, track.pixels, strict=True)])
     track.position, track.residuals = views.robust_refine(track.views, track.pixels,
-                                                          track.position, robust_px)
+                                                          track.position, params.robust_px)
+    if not params.joint_point:
+        return
+    sigmas = sorted({max(float(s), params.fit_sigma_px) for s in params.background_sigmas_px})
+    common = int(np.ceil(3.0 * sigmas[-1]))  # every candidate's blob fits in these windows
+    scale = blob_scale(views, raw_images, mean_references, track.views, track.position,
+                       sigmas, common)
+    if scale is None:
+        return
+    radius = int(np.clip(np.ceil(2.5 * scale), FIT_RADIUS_PX, common))
+    fit = fit_blob_point(views, raw_images, mean_references, track.views, track.position,
+                         scale, radius)
+    if fit is None or fit.moved_px > params.joint_max_move_px:
+        return  # too few windows, or it slid onto something else: keep the per-view point
+    track.position = fit.position
+    track.residuals = np.linalg.norm(
+        views.project(track.position[None], track.views)[:, 0] - track.pixels, axis=1)
 
 
 def _weak_track_test(track: Track, images: Sequence[np.ndarray] | None,

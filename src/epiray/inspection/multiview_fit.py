@@ -2,11 +2,11 @@
 
 The per-view route to a flaw's point fits a centre in each view and triangulates them. Where
 a flaw is faint, each of those centres is off by a pixel or more, and with a rotation axis
-almost parallel to the beam a pixel is 2-3 mm of depth. Here the unknowns are the point and
-one blob width instead, and every view's window is explained at once: in view ``k`` the
-log grey value is a background (a plane, plus the view's flaw-free reference, and its
-gradients for a sub-pixel shift, where there is one) plus a Gaussian of amplitude ``A_k``
-centred on the point's projection ``x_k(P)``. The background and ``A_k`` enter linearly and
+almost parallel to the beam a pixel is about 2 mm of depth. Here the unknown is the point
+itself, and every view's window is explained at once: in view ``k`` the log grey value is a
+background (a plane, plus the view's flaw-free reference, and its gradients for a sub-pixel
+shift, where there is one) plus a Gaussian of amplitude ``A_k`` centred on the point's
+projection ``x_k(P)``. The background and ``A_k`` enter linearly and
 are solved per view (variable projection); Gauss-Newton moves ``P`` through the model's
 Jacobian, each view weighted by its residual variance, so a noisy or cluttered view counts
 less and a view where the blob comes out dark counts not at all. The blob's scale is chosen
@@ -14,9 +14,11 @@ first, from the likelihood ratio of a blob at the point over all views on one co
 
 Measured on 51 simulated and superimposed wheel series (issue 5): against triangulated
 per-view centres, 3 more flaws within 3 mm of the truth and 6 more within 1 mm (per-view
-fits at the scale chosen here: 1 and 2). On idealised views (Gaussian blobs in white noise,
-the scale given) the two are as good as each other: the gain is where a view's own fit
-locks onto the structured noise of a real or simulated detector, or picks its scale.
+fits at the scale chosen here: 1 and 2); on 8 series generated afterwards, none more and 2
+fewer, where the likelihood ratio took too broad a scale on the real C0001 background. On
+idealised views (Gaussian blobs in white noise, the scale given) the two are as good as each
+other: the gain is where a view's own fit locks onto the structured noise of a real or
+simulated detector, or picks its scale.
 """
 
 from __future__ import annotations

@@ -137,7 +137,7 @@ class InspectionParameters:
         scale, from ``background_sigmas_px`` but at least ``fit_sigma_px``, chosen by the
         likelihood ratio over all views; see :mod:`epiray.inspection.multiview_fit`). The
         per-view centres of a faint flaw are each off by a pixel or two, and a pixel is
-        2-3 mm of depth here.
+        about 2 mm of depth here (0.4-0.6 px per mm).
     joint_max_move_px : float
         The joint fit is kept only when it moves the point's projections by at most this
         (median over the views, px) from the per-view point: further, it has slid onto

@@ -134,6 +134,33 @@ def boxes_around(centres: np.ndarray, radius_px: np.ndarray, shape: tuple[int, i
 FIT_RADIUS_PX = 7
 
 
+def fit_radius(sigma: float, largest: int) -> int:
+    """Half-side of the window fitted to a blob of scale ``sigma`` px: 2.5 ``sigma``, at least
+    ``FIT_RADIUS_PX`` and at most ``largest``, px."""
+    return int(np.clip(np.ceil(2.5 * sigma), FIT_RADIUS_PX, largest))
+
+
+def window_offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel offsets ``u`` (x), ``v`` (y) from the centre of a ``2 radius + 1`` square
+    window, row by row, each (N,)."""
+    o = np.arange(-radius, radius + 1, dtype=np.float64)
+    v, u = np.meshgrid(o, o, indexing="ij")
+    return u.ravel(), v.ravel()
+
+
+def background_columns(u: np.ndarray, v: np.ndarray, reference: np.ndarray | None = None
+                       ) -> np.ndarray:
+    """The background under a blob in a window: a plane and, with the view's flaw-free
+    ``reference`` over the window (2-D, finite), the reference and its gradients (its local
+    sub-pixel shift, to first order). Columns (N, 3) or (N, 6), for ``u``, ``v`` of
+    :func:`window_offsets`."""
+    columns = [np.ones_like(u), u, v]
+    if reference is not None:
+        ref_y, ref_x = np.gradient(reference)
+        columns += [reference.ravel(), ref_x.ravel(), ref_y.ravel()]
+    return np.stack(columns, axis=1)
+
+
 def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0,
                     radius: int = FIT_RADIUS_PX,
                     iterations: int = 12, fit_sigma: bool = False,
@@ -191,17 +218,13 @@ def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0,
         return pixel
     window = (slice(gy - radius, gy + radius + 1), slice(gx - radius, gx + radius + 1))
     win = np.log1p(image[window].astype(np.float64)).ravel()
-    o = np.arange(-radius, radius + 1, dtype=np.float64)
-    v, u = np.meshgrid(o, o, indexing="ij")
-    u, v = u.ravel(), v.ravel()
-    background = [np.ones_like(u), u, v]
+    u, v = window_offsets(radius)
+    ref = None
     if reference is not None:
         ref = np.asarray(reference[window], dtype=np.float64)
         if not np.isfinite(ref).all():
             return pixel
-        ref_y, ref_x = np.gradient(ref)  # the reference and its local shift (first order)
-        background += [ref.ravel(), ref_x.ravel(), ref_y.ravel()]
-    background = np.stack(background, axis=1)
+    background = background_columns(u, v, ref)
     n = background.shape[1]  # the Gaussian's amplitude, then its centre
     u0, v0 = pixel[0] - gx, pixel[1] - gy
     s2 = sigma * sigma

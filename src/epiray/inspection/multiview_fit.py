@@ -6,11 +6,13 @@ almost parallel to the beam a pixel is about 2 mm of depth. Here the unknown is 
 itself, and every view's window is explained at once: in view ``k`` the log grey value is a
 background (a plane, plus the view's flaw-free reference, and its gradients for a sub-pixel
 shift, where there is one) plus a Gaussian of amplitude ``A_k`` centred on the point's
-projection ``x_k(P)``. The background and ``A_k`` enter linearly and
-are solved per view (variable projection); Gauss-Newton moves ``P`` through the model's
-Jacobian, each view weighted by its residual variance, so a noisy or cluttered view counts
-less and a view where the blob comes out dark counts not at all. The blob's scale is chosen
-first, from the likelihood ratio of a blob at the point over all views on one common window.
+projection ``x_k(P)`` (the per-view model of
+:func:`~epiray.inspection.features.fit_blob_centre`). The background and ``A_k`` enter
+linearly and are solved per view (variable projection); Gauss-Newton moves ``P`` through the
+model's Jacobian, each view weighted by its residual variance, so a noisy or cluttered view
+counts less and a view where the blob comes out dark counts not at all. The blob's scale is
+chosen first, from the likelihood ratio of a blob at the point over all views on one common
+window.
 
 Measured on 51 simulated and superimposed wheel series (issue 5): against triangulated
 per-view centres, 3 more flaws within 3 mm of the truth and 6 more within 1 mm (per-view
@@ -28,9 +30,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .features import background_columns, window_offsets
 from .views import ViewSet
 
-MIN_VIEWS = 3  # a point and its width from fewer windows is not worth a fit
+MIN_VIEWS = 3  # a 3-D point from fewer windows is not worth a fit
 MIN_COVERED = 0.7  # a view's window must have a reference on this fraction of its pixels
 
 
@@ -83,8 +86,7 @@ def _windows(views: ViewSet, images: Sequence[np.ndarray],
              references: Sequence[np.ndarray | None] | None, view_ids: np.ndarray,
              point: np.ndarray, radius: int) -> _Windows | None:
     """The windows of side ``2 radius + 1`` around the point's projection in each view."""
-    offsets = np.arange(-radius, radius + 1, dtype=np.float64)
-    v, u = (a.ravel() for a in np.meshgrid(offsets, offsets, indexing="ij"))
+    u, v = window_offsets(radius)
     projected = views.project(point[None], view_ids)[:, 0]
     ys, bases, masks, origins, kept = [], [], [], [], []
     for k, x in zip(view_ids, projected, strict=True):
@@ -95,8 +97,7 @@ def _windows(views: ViewSet, images: Sequence[np.ndarray],
         if not (radius <= gx < w - radius and radius <= gy < h - radius):
             continue
         window = (slice(gy - radius, gy + radius + 1), slice(gx - radius, gx + radius + 1))
-        columns = [np.ones_like(u), u, v]
-        covered = np.ones(u.size, bool)
+        ref, covered = None, np.ones(u.size, bool)
         if references is not None:
             if references[k] is None:
                 continue
@@ -105,10 +106,8 @@ def _windows(views: ViewSet, images: Sequence[np.ndarray],
             if covered.mean() < MIN_COVERED:
                 continue
             ref = np.where(np.isfinite(ref), ref, np.nanmean(ref))
-            ref_y, ref_x = np.gradient(ref)
-            columns += [ref.ravel(), ref_x.ravel(), ref_y.ravel()]
         ys.append(np.log1p(images[k][window].astype(np.float64)).ravel())
-        bases.append(np.stack(columns, axis=1))
+        bases.append(background_columns(u, v, ref))  # the model fit_blob_centre fits per view
         masks.append(covered)
         origins.append((gx, gy))
         kept.append(k)

@@ -38,7 +38,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .features import FIT_RADIUS_PX, fit_blob_centre, region_features, scale_space_centre
+from .features import (
+    FIT_RADIUS_PX,
+    fit_blob_centre,
+    fit_radius,
+    region_features,
+    scale_space_centre,
+)
 from .matching import Hypotheses
 from .multiview_fit import blob_scale, fit_blob_point
 from .parameters import InspectionParameters
@@ -378,7 +384,7 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
                                             params.centre_search_px)
                          for k, x in zip(track.views, track.pixels, strict=True)]
                 sigma = max(params.fit_sigma_px, float(np.median([f[1] for f in found])))
-                window = int(np.clip(np.ceil(2.5 * sigma), FIT_RADIUS_PX, 20))
+                window = fit_radius(sigma, 20)
                 track.pixels = np.array([fit_blob_centre(images[k], f[0], sigma, window)
                                          for k, f in zip(track.views, found, strict=True)])
             elif images is not None:
@@ -442,7 +448,7 @@ def _reference_position(views: ViewSet, track: Track, raw_images: Sequence[np.nd
                        sigmas, common)
     if scale is None:
         return
-    radius = int(np.clip(np.ceil(2.5 * scale), FIT_RADIUS_PX, common))
+    radius = fit_radius(scale, common)
     fit = fit_blob_point(views, raw_images, mean_references, track.views, track.position,
                          scale, radius)
     if fit is None or fit.moved_px > params.joint_max_move_px:

@@ -13,7 +13,10 @@ Prints the best of a few repetitions (the machine is shared).
 superimposed flaws (six 2-6 mm flaws each, without and with the symmetry) and simulated
 wheel sequences (36 frames, six 2-8 mm flaws; they declare their symmetry): box and flaw
 level recall and precision, and the 3-D error of the found flaws (a true flaw is found
-within 3 mm), per series and summed over the seeds.
+within 3 mm), per series and summed over the seeds. The superimposed flaws are also counted
+by how detectable they are: the SNR a matched filter knowing each flaw's exact image would
+reach against the clutter the detector faces there (the original C0001 frame's difference
+to its flaw-free reference), over all the frames the flaw is in.
 
     ... --accuracy [--sup-seeds 0-3] [--sim-seeds 0-2] [--series-dir DIR]
 
@@ -39,6 +42,8 @@ from timing import best_time, run_timed
 
 REPEATS = 5
 FEW_VIEWS = 10  # a flaw in fewer frames entered or left the field at an end of the sequence
+SNR_BANDS = (50.0, 100.0)  # matched-filter SNR bands of the superimposed flaws' recall
+C0001_PX_PER_MM = 4.2  # median magnification of C0001's flaws, px per mm
 SYMMETRIC = InspectionParameters(symmetry_order=5)
 
 
@@ -74,11 +79,13 @@ def _flaw_figures(series, result, truth_positions):
 
 
 def _row(name, series, result, truth_positions=None, frames=None, total=None,
-         truth_views=None):
+         truth_views=None, truth_snr=None):
     """Print one series' figures; add them to ``total`` (a dict of lists) when given.
 
     ``truth_views``: for each true flaw, the number of frames its ground truth lists; the
-    totals then count flaws seen in fewer than ``FEW_VIEWS`` frames apart.
+    totals then count flaws seen in fewer than ``FEW_VIEWS`` frames apart. ``truth_snr``:
+    for each true flaw its matched-filter SNR (:func:`_detectability`); the totals then
+    count flaws by SNR band.
     """
     frames = result.frames if frames is None else frames
     truth = {f: series.ground_truth(f) for f in frames}
@@ -103,6 +110,8 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
                                    ("many_truth", (~few).sum()),
                                    ("many_found", found[~few].sum())):
                     total.setdefault(key, []).append(int(value))
+                if truth_snr is not None:
+                    total.setdefault("snr", []).extend(zip(truth_snr, found, strict=True))
     print(text, flush=True)
 
 
@@ -126,6 +135,71 @@ def _summary(name, total):
         print(f"   seen in {FEW_VIEWS} frames or more: {sum(total['many_found'])}/"
               f"{sum(total['many_truth'])} found; in fewer (an end of the sequence): "
               f"{sum(total['few_found'])}/{sum(total['few_truth'])}", flush=True)
+    if "snr" in total:
+        print(f"   by matched-filter SNR against the clutter: {_snr_bands(total['snr'])}",
+              flush=True)
+
+
+def _snr_bands(pairs) -> str:
+    """``(snr, found)`` pairs -> found / truth per band of ``SNR_BANDS``."""
+    snr, found = (np.array(v, dtype=np.float64) for v in zip(*pairs, strict=True))
+    edges = (0.0, *SNR_BANDS, np.inf)
+    texts = []
+    for low, high in zip(edges[:-1], edges[1:], strict=True):
+        band = (snr >= low) & (snr < high)
+        name = (f"< {high:.0f}" if low == 0 else f">= {low:.0f}" if high == np.inf
+                else f"{low:.0f}-{high:.0f}")
+        texts.append(f"{name}: {int(found[band].sum())}/{int(band.sum())}")
+    return ", ".join(texts)
+
+
+def _base_clutter(series) -> dict:
+    """What the detector faces in a real series without added flaws, per frame: its log
+    image, the casting mask and the difference to the flaw-free reference from the
+    symmetric copies (None where a frame has none), as the inspection computes them."""
+    from epiray.inspection.background import symmetric_backgrounds
+    from epiray.inspection.potential import casting_mask, log_grey
+
+    p = SYMMETRIC
+    images = [series.image(f) for f in series.frames]
+    logs = [log_grey(image) for image in images]
+    masks = [casting_mask(image, p) for image in images]
+    references = symmetric_backgrounds(
+        logs, masks, series.poses(), series.model, p.symmetry_order,
+        max_offset_deg=p.copy_offset_deg, plane_z_mm=p.background_plane_z_mm,
+        dilation_px=p.background_dilation_px, align_px=p.background_align_px)
+    return {f: (log, mask, None if ref is None else ref.difference)
+            for f, log, mask, ref in zip(series.frames, logs, masks, references, strict=True)}
+
+
+def _detectability(series, records, clutter) -> np.ndarray:
+    """Matched-filter SNR of each superimposed flaw over the frames its truth lists, (F,).
+
+    In each frame the flaw's own image is the superimposed log image minus the original's,
+    and the clutter the original's difference to its reference
+    (:func:`epiray.inspection.evaluation.matched_filter_snr`, in a window of three projected
+    radii); the frames combine as ``sqrt(sum SNR**2)``, the SNR of one filter over all views.
+    """
+    from epiray.inspection.evaluation import matched_filter_snr
+    from epiray.inspection.potential import log_grey
+    from epiray.inspection.views import ViewSet
+
+    views = ViewSet(series.model, series.poses())
+    index = {f: k for k, f in enumerate(series.frames)}
+    power = np.zeros(len(records))
+    for frame in series.frames:
+        log, mask, difference = clutter[frame]
+        inside = [i for i, r in enumerate(records) if frame in r.get("frames", ())]
+        if difference is None or not inside:
+            continue
+        centres = views.project(np.array([records[i]["position_mm"] for i in inside]),
+                                np.array([index[frame]]))[0]
+        radii = [max(10.0, 1.5 * max(records[i]["size_mm"]) * C0001_PX_PER_MM)
+                 for i in inside]
+        snr = matched_filter_snr(log_grey(series.image(frame)) - log, difference, centres,
+                                 radii, mask)
+        power[inside] += np.nan_to_num(snr) ** 2
+    return np.sqrt(power)
 
 
 def _seeds(text: str) -> list[int]:
@@ -147,6 +221,7 @@ def _truth(path: Path) -> tuple[np.ndarray, list[int]]:
 
 
 def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -> None:
+    from epiray.io.flaws import read_flaws
     from epiray.simulation import simulate_wheel_sequence, superimpose_flaws
 
     with tempfile.TemporaryDirectory() as scratch:
@@ -165,16 +240,18 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -
                 result, _, _ = inspect_series(series, SYMMETRIC, frames=frames)
                 _row(name, series, result)
             totals: dict[str, dict] = {"": {}, ", symmetry 5": {}}
+            clutter = _base_clutter(series) if sup_seeds else {}
             for seed in sup_seeds:
                 out = Path(tmp) / f"sup{seed}" / "C0001"
                 if not (out / "flaws.json").is_file():
                     superimpose_flaws(series, out, n_flaws=6, seed=seed, size_mm=(2.0, 6.0))
                 sup = load_gdxray(out)
                 truth, views = _truth(out / "flaws.json")
+                snr = _detectability(sup, read_flaws(out / "flaws.json"), clutter)
                 for name, params in (("", None), (", symmetry 5", SYMMETRIC)):
                     result, _, _ = inspect_series(sup, params)
                     _row(f"superimposed seed {seed}{name}", sup, result, truth,
-                         total=totals[name], truth_views=views)
+                         total=totals[name], truth_views=views, truth_snr=snr)
             for name, total in totals.items():
                 _summary(f"superimposed{name}", total)
         total: dict = {}

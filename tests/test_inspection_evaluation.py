@@ -1,4 +1,5 @@
-"""Box- and flaw-level evaluation: the matching rule and the counts, on hand-made cases."""
+"""Box- and flaw-level evaluation: the matching rule and the counts, on hand-made cases; the
+matched-filter SNR of known flaw images on analytic ones."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from epiray.inspection.evaluation import (
     box_matches,
     evaluate_boxes,
     evaluate_flaws,
+    matched_filter_snr,
 )
 
 
@@ -75,3 +77,31 @@ def test_matching_is_symmetric(items):
     b = np.array([[x, y, x + w, y + h] for x, y, w, h in items])
     shifted = b + 7.0
     assert (box_matches(b, shifted) == box_matches(shifted, b).T).all()
+
+
+def test_matched_filter_snr_of_gaussian_blobs_in_white_noise():
+    # sum of g**2 over a Gaussian of amplitude a and scale s is pi (a s)**2, so the matched
+    # filter's SNR in white noise of standard deviation n is sqrt(pi) a s / n.
+    yy, xx = np.mgrid[:200, :300]
+    blobs = [(60.0, 70.0, 1.5, 2.0), (150.0, 120.0, 0.6, 4.0), (240.0, 60.0, 3.0, 6.0)]
+    signal = sum(a * np.exp(-((xx - x) ** 2 + (yy - y) ** 2) / (2 * s * s))
+                 for x, y, a, s in blobs)
+    noise = np.random.default_rng(3).normal(0.0, 0.4, signal.shape)
+    radii = [max(30.0, 8 * s) for *_, s in blobs]  # a MAD over fewer pixels is off by > 3 %
+    snr = matched_filter_snr(signal, noise, [b[:2] for b in blobs], radii)
+    expected = [np.sqrt(np.pi) * a * s / 0.4 for _, _, a, s in blobs]
+    np.testing.assert_allclose(snr, expected, rtol=0.06)
+
+
+def test_matched_filter_snr_counts_only_the_mask_and_needs_pixels():
+    yy, xx = np.mgrid[:100, :100]
+    signal = np.exp(-((xx - 50.0) ** 2 + (yy - 50.0) ** 2) / 8.0)
+    noise = np.random.default_rng(4).normal(0.0, 0.2, signal.shape)
+    mask = xx < 60
+    wild = np.where(mask, noise, 1e3)  # outside the mask the clutter must not count
+    inside = matched_filter_snr(signal, noise, [[50, 50]], 20, mask)
+    np.testing.assert_allclose(matched_filter_snr(signal, wild, [[50, 50]], 20, mask), inside)
+    assert abs(inside[0] / (np.sqrt(np.pi) * 2.0 / 0.2) - 1) < 0.1
+    # a window off the image, or over too few clutter pixels, has no SNR
+    far = matched_filter_snr(signal, noise, [[500, 500], [99, 50]], [10, 1], mask)
+    assert np.isnan(far).all()

@@ -95,3 +95,21 @@ def test_a_dark_blob_is_no_blob():
     images, references = _scene(views, 4.0, -0.1, 1.0, seed=2)  # more material, not less
     assert fit_blob_point(views, images, references, np.arange(len(views)), TRUTH, 4.0,
                           10) is None
+
+
+def test_the_pipelines_joint_point_chooses_the_scale_and_refuses_a_slide():
+    """``tracking.joint_point``, which the pipeline calls for tracks and merged flaws: the
+    scale from the parameters' candidates, then the point; None when the fit would move the
+    projections further than ``joint_max_move_px``."""
+    from epiray.inspection.parameters import InspectionParameters
+    from epiray.inspection.tracking import joint_point
+
+    views = _views()
+    ids = np.arange(len(views))
+    images, references = _scene(views, 6.0, 0.1, 1.0, seed=7)
+    start = TRUTH + [0.5, -0.5, 3.0]
+    params = InspectionParameters()
+    point = joint_point(views, images, references, ids, start, params)
+    assert np.linalg.norm(point - TRUTH) < 0.2
+    strict = InspectionParameters(joint_max_move_px=0.5)  # the start is 1-2 px off
+    assert joint_point(views, images, references, ids, start, strict) is None

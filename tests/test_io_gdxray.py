@@ -129,3 +129,19 @@ def test_a_copy_of_c0001_without_truth_still_loads(c0001_path, tmp_path):
     write_image(folder / "C0001_0005.png", np.zeros((572, 768), np.uint8))
     series = load_gdxray(folder)
     assert series.frames == [5] and not series.has_ground_truth
+
+
+def test_a_series_without_flaws_has_an_empty_ground_truth(tmp_path):
+    folder = make_series(tmp_path / "S0001")
+    (folder / "ground_truth.txt").write_text("# frame x1 x2 y1 y2\n")
+    series = load_gdxray(folder)
+    assert series.has_ground_truth and series.ground_truth(2).shape == (0, 4)
+
+
+def test_model_values_may_be_spread_over_lines(tmp_path):
+    folder = make_series(tmp_path / "S0001")
+    values = (folder / "HyperbolicModel.txt").read_text().split()
+    (folder / "HyperbolicModel.txt").write_text(" ".join(values[:3]) + "\n"
+                                                + " ".join(values[3:]) + "\n")
+    np.testing.assert_allclose(load_gdxray(folder).model.parameters,
+                               example_model().parameters, rtol=1e-7)

@@ -167,6 +167,73 @@ def evaluate_flaws(positions: np.ndarray, truth: np.ndarray, max_distance_mm: fl
                       errors)
 
 
+MAD_TO_SIGMA = 1.4826  # the standard deviation of a Gaussian is 1.4826 times its MAD
+
+
+def matched_filter_snr(signal: np.ndarray, clutter: np.ndarray, centres: np.ndarray,
+                       radii_px, mask: np.ndarray | None = None) -> np.ndarray:
+    """Signal-to-noise ratio a matched filter reaches on known flaw images in one view.
+
+    For each centre, over the square window of half-side ``radius``: ``sqrt(sum(signal**2))``
+    divided by the clutter's robust standard deviation there (1.4826 times its median
+    absolute deviation, over ``mask``). It is what an ideal detector knowing the flaw's
+    exact image would reach if the clutter were white noise of that level, and so an upper
+    bound of how detectable the flaw is: correlated clutter (seams, residual edges) leaves
+    less. For flaws superimposed on a real series, ``signal`` is the superimposed image minus
+    the original (log units) and ``clutter`` what the detector faces without the flaw, e.g.
+    the original's difference to its flaw-free reference.
+
+    Parameters
+    ----------
+    signal : ndarray, (H, W)
+        The flaws' own image, zero elsewhere (any units).
+    clutter : ndarray, (H, W)
+        The flaw-free image the detector works on, same units; NaN where unknown.
+    centres : array_like, (K, 2)
+        ``(x, y)`` of each flaw's projection, px.
+    radii_px : float or array_like, (K,)
+        Half-side of each window, px (a few of the flaw's projected radii).
+    mask : ndarray of bool, (H, W), optional
+        Where the clutter counts (the casting's image).
+
+    Returns
+    -------
+    ndarray, (K,)
+        The SNR of each flaw; NaN where its window holds fewer than 20 clutter pixels.
+
+    Examples
+    --------
+    A Gaussian blob of amplitude 2 and scale 3 px (``sum g**2 = pi (2 * 3)**2``) in white
+    noise of standard deviation 0.5:
+
+    >>> yy, xx = np.mgrid[:128, :128]
+    >>> blob = 2.0 * np.exp(-((xx - 64.0) ** 2 + (yy - 64.0) ** 2) / (2 * 3.0 ** 2))
+    >>> noise = np.random.default_rng(0).normal(0.0, 0.5, blob.shape)
+    >>> snr = matched_filter_snr(blob, noise, [[64, 64]], 40)
+    >>> bool(abs(snr[0] - np.sqrt(np.pi) * 6.0 / 0.5) < 1.0)
+    True
+    """
+    signal = np.asarray(signal, dtype=np.float64)
+    clutter = np.asarray(clutter, dtype=np.float64)
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+    radii = np.broadcast_to(np.asarray(radii_px, dtype=np.float64), (len(centres),))
+    valid = np.isfinite(clutter) if mask is None else np.isfinite(clutter) & mask
+    height, width = signal.shape
+    out = np.full(len(centres), np.nan)
+    for k, ((x, y), r) in enumerate(zip(centres, radii, strict=True)):  # a few flaws a view
+        x0, x1 = max(int(round(x - r)), 0), min(int(round(x + r)) + 1, width)
+        y0, y1 = max(int(round(y - r)), 0), min(int(round(y + r)) + 1, height)
+        if x0 >= x1 or y0 >= y1:
+            continue
+        values = clutter[y0:y1, x0:x1][valid[y0:y1, x0:x1]]
+        if values.size < 20:
+            continue
+        sigma = MAD_TO_SIGMA * np.median(np.abs(values - np.median(values)))
+        energy = float((signal[y0:y1, x0:x1] ** 2).sum())
+        out[k] = np.sqrt(energy) / sigma if sigma > 0 else np.inf
+    return out
+
+
 def _frames_of(document: dict, series) -> list[int]:
     frames = document.get("frames") or series.frames
     skipped = {int(s["frame"]) for s in document.get("skipped_frames", [])}

@@ -132,7 +132,8 @@ class InspectionParameters:
         dilated reference, on which the track was judged, loses the part of a flaw that
         overlaps a seam along an edge, and its centre moves away from the edge.
     joint_point : bool
-        With ``reference_centres``: last, fit the track's 3-D point to the windows of all its
+        With ``reference_centres``: last, fit the track's 3-D point (and that of a flaw
+        merged from several tracks, over all their views) to the windows of all its
         views at once (one Gaussian blob on each view's background and reference; its
         scale, from ``background_sigmas_px`` but at least ``fit_sigma_px``, chosen by the
         likelihood ratio over all views; see :mod:`epiray.inspection.multiview_fit`). The

@@ -15,7 +15,7 @@ from .features import boxes_around, region_features
 from .matching import match_pairs, rotation_angles
 from .parameters import InspectionParameters
 from .potential import LOG_UNITS, FrameEvidence, analyse_frame, casting_mask, log_grey
-from .tracking import Track, merge_tracks, score_hypotheses, track_flaws
+from .tracking import Track, joint_point, merge_tracks, score_hypotheses, track_flaws
 from .views import ViewSet
 
 
@@ -195,23 +195,29 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
                   else np.exp(np.maximum(bg.difference, 0.0) / LOG_UNITS)
                   for f, bg in zip(order, backgrounds, strict=True)]
     with_reference = any(bg is not None for bg in backgrounds)
+    references = [None if bg is None else bg.mean_log_image for bg in backgrounds]
     tracks = track_flaws(views, evidence, hyp, scores, angles, volume, params, fit_images,
                          with_references=with_reference,
                          raw_images=[images[f] for f in order],
-                         mean_references=[None if bg is None else bg.mean_log_image
-                                          for bg in backgrounds])
+                         mean_references=references)
     timings["tracking"] = time.perf_counter() - t0
 
     flaws, detections, owner = _collect(model, pose_list, order, images, tracks, evidence,
-                                        params)
+                                        params, references if with_reference else None)
     return InspectionResult(order, flaws, detections, owner, single, tracks,
                             dict(zip(order, evidence, strict=True)), timings, [], params,
                             len(hyp), single_features)
 
 
 def _collect(model, poses, order: Sequence[int], images, tracks: list[Track],
-             evidence: Sequence[FrameEvidence], params: InspectionParameters):
-    """Merge accepted tracks into flaws; boxes per view (union over merged tracks)."""
+             evidence: Sequence[FrameEvidence], params: InspectionParameters,
+             mean_references: Sequence[np.ndarray | None] | None = None):
+    """Merge accepted tracks into flaws; boxes per view (union over merged tracks).
+
+    A merged flaw's point is triangulated from its per-view centres (weighted by the members'
+    evidence) and then, with ``mean_references`` and ``params.joint_point``, fitted to the
+    windows of all its views at once, as its members' were.
+    """
     accepted = sorted((t for t in tracks if t.accepted), key=lambda t: -t.score)
     shape = evidence[0].shape
     viewset = ViewSet(model, poses)
@@ -234,6 +240,14 @@ def _collect(model, poses, order: Sequence[int], images, tracks: list[Track],
         if len(members) > 1:  # one point for the merged flaw, from the per-view centres
             start, _ = viewset.triangulate(views, pixels)
             position, residuals = viewset.robust_refine(views, pixels, start, params.robust_px)
+            if (mean_references is not None and params.reference_centres
+                    and params.joint_point):
+                joint = joint_point(viewset, [images[f] for f in order], mean_references,
+                                    views, position, params)
+                if joint is not None:
+                    position = joint
+                    residuals = np.linalg.norm(
+                        viewset.project(position[None], views)[:, 0] - pixels, axis=1)
         rms = float(np.sqrt(np.nanmean(residuals ** 2)))
         flaws.append(Flaw(0, position, [order[k] for k in views], pixels,
                           np.array(boxes).reshape(-1, 4), rms,

@@ -442,20 +442,55 @@ def _reference_position(views: ViewSet, track: Track, raw_images: Sequence[np.nd
                                                           track.position, params.robust_px)
     if not params.joint_point:
         return
+    position = joint_point(views, raw_images, mean_references, track.views, track.position,
+                           params)
+    if position is not None:
+        track.position = position
+        track.residuals = np.linalg.norm(
+            views.project(position[None], track.views)[:, 0] - track.pixels, axis=1)
+
+
+def joint_point(views: ViewSet, raw_images: Sequence[np.ndarray],
+                mean_references: Sequence[np.ndarray | None], view_indices: np.ndarray,
+                start: np.ndarray, params: InspectionParameters) -> np.ndarray | None:
+    """A flaw's 3-D point fitted to the windows of all its views at once.
+
+    The blob's scale is chosen first, from ``params.background_sigmas_px`` (but at least
+    ``params.fit_sigma_px``), by the likelihood ratio summed over the views
+    (:func:`~epiray.inspection.multiview_fit.blob_scale`); then the point is fitted
+    (:func:`~epiray.inspection.multiview_fit.fit_blob_point`).
+
+    Parameters
+    ----------
+    views : ViewSet
+    raw_images : sequence of ndarray (H, W)
+        The images, aligned with ``views``.
+    mean_references : sequence of ndarray (H, W) or None
+        Per view the mean log image of its aligned copies (None: a plane background only).
+    view_indices : ndarray of int, (V,)
+        The views the flaw is detected in.
+    start : ndarray, (3,)
+        The point triangulated from the per-view centres, casting coordinates, mm.
+    params : InspectionParameters
+
+    Returns
+    -------
+    ndarray (3,) or None
+        The fitted point, mm; None when there are too few usable windows or the fit moved
+        the projections further than ``params.joint_max_move_px`` (median over the views):
+        then it has slid onto something else and the per-view point stands.
+    """
     sigmas = sorted({max(float(s), params.fit_sigma_px) for s in params.background_sigmas_px})
     common = int(np.ceil(3.0 * sigmas[-1]))  # every candidate's blob fits in these windows
-    scale = blob_scale(views, raw_images, mean_references, track.views, track.position,
-                       sigmas, common)
+    scale = blob_scale(views, raw_images, mean_references, view_indices, start, sigmas,
+                       common)
     if scale is None:
-        return
-    radius = fit_radius(scale, common)
-    fit = fit_blob_point(views, raw_images, mean_references, track.views, track.position,
-                         scale, radius)
+        return None
+    fit = fit_blob_point(views, raw_images, mean_references, view_indices, start, scale,
+                         fit_radius(scale, common))
     if fit is None or fit.moved_px > params.joint_max_move_px:
-        return  # too few windows, or it slid onto something else: keep the per-view point
-    track.position = fit.position
-    track.residuals = np.linalg.norm(
-        views.project(track.position[None], track.views)[:, 0] - track.pixels, axis=1)
+        return None
+    return fit.position
 
 
 def _weak_track_test(track: Track, images: Sequence[np.ndarray] | None,

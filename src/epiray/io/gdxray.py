@@ -48,7 +48,9 @@ def _read_table(path: Path, columns: int | None) -> np.ndarray:
         if not np.isfinite(values).all():
             raise SeriesFormatError(f"{path}, line {number}: NaN or infinite value")
         rows.append(values)
-    return np.array(rows, dtype=np.float64).reshape(len(rows), -1)
+    if columns is None:  # free layout: the values in file order, one row
+        return np.array([v for row in rows for v in row], dtype=np.float64).reshape(1, -1)
+    return np.array(rows, dtype=np.float64).reshape(len(rows), columns)  # (0, columns): empty
 
 
 def read_hyperbolic_model(path) -> HyperbolicModel:

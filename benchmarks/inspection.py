@@ -13,10 +13,12 @@ Prints the best of a few repetitions (the machine is shared).
 superimposed flaws (six 2-6 mm flaws each, without and with the symmetry) and simulated
 wheel sequences (36 frames, six 2-8 mm flaws; they declare their symmetry): box and flaw
 level recall and precision, and the 3-D error of the found flaws (a true flaw is found
-within 3 mm), per series and summed over the seeds. The superimposed flaws are also counted
-by how detectable they are: the SNR a matched filter knowing each flaw's exact image would
-reach against the clutter the detector faces there (the original C0001 frame's difference
-to its flaw-free reference), over all the frames the flaw is in.
+within 3 mm), per series and summed over the seeds. The true flaws are also counted by how
+detectable they are: the SNR a matched filter knowing each flaw's exact image would reach
+against the clutter the detector faces there (the frame's difference to its flaw-free
+reference from the symmetric copies, without the flaw), over all the frames the flaw is in.
+A superimposed flaw's image is the superimposed frame minus the original, a simulated one's
+a noise-free render with the flaws minus one without (about 30 s a series).
 
     ... --accuracy [--sup-seeds 0-3] [--sim-seeds 0-2] [--series-dir DIR]
 
@@ -36,14 +38,15 @@ from pathlib import Path
 import numpy as np
 
 from epiray.inspection import evaluate_boxes, inspect_series
+from epiray.inspection.evaluation import FLAW_DISTANCE_MM
 from epiray.inspection.parameters import InspectionParameters
 from epiray.io import load_gdxray
 from timing import best_time, run_timed
 
 REPEATS = 5
 FEW_VIEWS = 10  # a flaw in fewer frames entered or left the field at an end of the sequence
-SNR_BANDS = (50.0, 100.0)  # matched-filter SNR bands of the superimposed flaws' recall
-C0001_PX_PER_MM = 4.2  # median magnification of C0001's flaws, px per mm
+SNR_BANDS = (50.0, 100.0)  # the true flaws' recall is also counted in these SNR bands
+PX_PER_MM = 4.2  # median magnification of C0001's flaws (and the simulated wheels'), px/mm
 SYMMETRIC = InspectionParameters(symmetry_order=5)
 
 
@@ -71,7 +74,7 @@ def _flaw_figures(series, result, truth_positions):
     correct = 0  # near a true flaw, or following ground-truth boxes (real flaws of C0001)
     for flaw in result.flaws:
         near = len(truth_positions) and np.linalg.norm(
-            truth_positions - flaw.position_mm, axis=1).min() <= 3.0
+            truth_positions - flaw.position_mm, axis=1).min() <= FLAW_DISTANCE_MM
         hits = [box_matches(b[None], series.ground_truth(f)).any()
                 for f, b in zip(flaw.frames, flaw.boxes, strict=True)]
         correct += bool(near or np.mean(hits) >= 0.5)
@@ -116,11 +119,11 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
 
 
 def _found_each(result, truth_positions) -> np.ndarray:
-    """Whether each true flaw is found (``evaluate_flaws`` on it alone), bool (F,)."""
-    from epiray.inspection.evaluation import evaluate_flaws
-
+    """Whether each true flaw is found (an accepted flaw within ``FLAW_DISTANCE_MM``, as in
+    ``evaluate_flaws``), bool (F,)."""
     found = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
-    return np.array([evaluate_flaws(found, t[None]).found == 1 for t in truth_positions])
+    distance = np.linalg.norm(found[:, None] - np.asarray(truth_positions)[None], axis=2)
+    return (distance <= FLAW_DISTANCE_MM).any(axis=0)
 
 
 def _summary(name, total):
@@ -153,10 +156,10 @@ def _snr_bands(pairs) -> str:
     return ", ".join(texts)
 
 
-def _base_clutter(series) -> dict:
-    """What the detector faces in a real series without added flaws, per frame: its log
-    image, the casting mask and the difference to the flaw-free reference from the
-    symmetric copies (None where a frame has none), as the inspection computes them."""
+def _reference_differences(series) -> dict:
+    """Per frame of a series: its log image, the casting mask and the difference to the
+    flaw-free reference from its symmetric copies (None where a frame has none), as the
+    inspection with the symmetry declared computes them."""
     from epiray.inspection.background import symmetric_backgrounds
     from epiray.inspection.potential import casting_mask, log_grey
 
@@ -172,34 +175,74 @@ def _base_clutter(series) -> dict:
             for f, log, mask, ref in zip(series.frames, logs, masks, references, strict=True)}
 
 
-def _detectability(series, records, clutter) -> np.ndarray:
-    """Matched-filter SNR of each superimposed flaw over the frames its truth lists, (F,).
+def _detectability(series, records, signal_of, clutter) -> np.ndarray:
+    """Matched-filter SNR of each true flaw over the frames its truth lists, (F,).
 
-    In each frame the flaw's own image is the superimposed log image minus the original's,
-    and the clutter the original's difference to its reference
-    (:func:`epiray.inspection.evaluation.matched_filter_snr`, in a window of three projected
-    radii); the frames combine as ``sqrt(sum SNR**2)``, the SNR of one filter over all views.
+    ``signal_of(frame)`` gives the flaws' own image in that frame (log units, zero
+    elsewhere) and ``clutter[frame]`` is ``(log, mask, difference)`` as
+    :func:`_reference_differences` gives them, the difference without the flaws. Each SNR
+    in a frame is taken in a window of three projected radii
+    (:func:`epiray.inspection.evaluation.matched_filter_snr`); the frames combine as
+    ``sqrt(sum SNR**2)``, the SNR of one filter over all views.
     """
     from epiray.inspection.evaluation import matched_filter_snr
-    from epiray.inspection.potential import log_grey
     from epiray.inspection.views import ViewSet
 
     views = ViewSet(series.model, series.poses())
     index = {f: k for k, f in enumerate(series.frames)}
     power = np.zeros(len(records))
     for frame in series.frames:
-        log, mask, difference = clutter[frame]
+        _, mask, difference = clutter[frame]
         inside = [i for i, r in enumerate(records) if frame in r.get("frames", ())]
         if difference is None or not inside:
             continue
         centres = views.project(np.array([records[i]["position_mm"] for i in inside]),
                                 np.array([index[frame]]))[0]
-        radii = [max(10.0, 1.5 * max(records[i]["size_mm"]) * C0001_PX_PER_MM)
-                 for i in inside]
-        snr = matched_filter_snr(log_grey(series.image(frame)) - log, difference, centres,
-                                 radii, mask)
+        radii = [max(10.0, 1.5 * max(records[i]["size_mm"]) * PX_PER_MM) for i in inside]
+        snr = matched_filter_snr(signal_of(frame), difference, centres, radii, mask)
         power[inside] += np.nan_to_num(snr) ** 2
     return np.sqrt(power)
+
+
+def _superimposed_detectability(sup, records, original) -> np.ndarray:
+    """:func:`_detectability` of flaws superimposed on a real series: their image is the
+    superimposed log image minus the original's, the clutter the original's difference to
+    its reference (``original``: :func:`_reference_differences` of the original)."""
+    from epiray.inspection.potential import log_grey
+
+    return _detectability(sup, records, lambda f: log_grey(sup.image(f)) - original[f][0],
+                          original)
+
+
+def _simulated_detectability(sim, records, seed: int) -> np.ndarray:
+    """:func:`_detectability` of a simulated wheel's flaws (those of
+    ``simulate_wheel_sequence(..., seed=seed, size_mm=(2, 8))``): their image is the
+    noise-free 16-bit render with the flaws minus the one without (in the 8-bit log units
+    of the inspection), the clutter the series' own difference to its references less that
+    image."""
+    from epiray.inspection.potential import LOG_UNITS
+    from epiray.simulation import Detector, FlawedPhantom, Wheel, render, wheel_flaws
+
+    poses = sim.poses()
+    wheel, detector = Wheel(), Detector().with_(bits=16)
+    flaws = wheel_flaws(wheel, poses, n_flaws=len(records), seed=seed, size_mm=(2.0, 8.0))
+    if not np.allclose([f.position_mm for f in flaws], [r["position_mm"] for r in records]):
+        raise ValueError(f"{sim.path}: not the flaws of seed {seed}")
+    flawed = FlawedPhantom(wheel, [v for f in flaws for v in f.voids])
+    to_8_bit = 255.0 / detector.full_scale
+
+    def signal_of(frame: int) -> np.ndarray:
+        with_flaws, without = (
+            render(sim.model, part, sim.pose(frame), sim.image_size, detector=detector,
+                   noise=False).astype(np.float64) * to_8_bit for part in (flawed, wheel))
+        return LOG_UNITS * (np.log1p(with_flaws) - np.log1p(without))
+
+    own = _reference_differences(sim)
+    signals = {f: signal_of(f) for f in sim.frames
+               if any(f in r.get("frames", ()) for r in records)}
+    clutter = {f: (log, mask, None if d is None or f not in signals else d - signals[f])
+               for f, (log, mask, d) in own.items()}
+    return _detectability(sim, records, signals.__getitem__, clutter)
 
 
 def _seeds(text: str) -> list[int]:
@@ -240,14 +283,15 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -
                 result, _, _ = inspect_series(series, SYMMETRIC, frames=frames)
                 _row(name, series, result)
             totals: dict[str, dict] = {"": {}, ", symmetry 5": {}}
-            clutter = _base_clutter(series) if sup_seeds else {}
+            original = _reference_differences(series) if sup_seeds else {}
             for seed in sup_seeds:
                 out = Path(tmp) / f"sup{seed}" / "C0001"
                 if not (out / "flaws.json").is_file():
                     superimpose_flaws(series, out, n_flaws=6, seed=seed, size_mm=(2.0, 6.0))
                 sup = load_gdxray(out)
                 truth, views = _truth(out / "flaws.json")
-                snr = _detectability(sup, read_flaws(out / "flaws.json"), clutter)
+                snr = _superimposed_detectability(sup, read_flaws(out / "flaws.json"),
+                                                  original)
                 for name, params in (("", None), (", symmetry 5", SYMMETRIC)):
                     result, _, _ = inspect_series(sup, params)
                     _row(f"superimposed seed {seed}{name}", sup, result, truth,
@@ -263,7 +307,9 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -
             sim = load_gdxray(out)
             result, _, _ = inspect_series(sim)
             truth, views = _truth(out / "flaws.json")
-            _row(f"simulated seed {seed}", sim, result, truth, total=total, truth_views=views)
+            snr = _simulated_detectability(sim, read_flaws(out / "flaws.json"), seed)
+            _row(f"simulated seed {seed}", sim, result, truth, total=total, truth_views=views,
+                 truth_snr=snr)
         _summary("simulated", total)
 
 

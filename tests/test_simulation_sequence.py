@@ -11,8 +11,10 @@ from epiray.simulation import (
     AnnulusRegion,
     Flaw,
     Void,
+    Wheel,
     simulate_wheel_sequence,
     superimpose_flaws,
+    wheel_flaws,
 )
 from epiray.simulation.superimpose import void_length_patch
 
@@ -41,6 +43,24 @@ def test_series_reads_back(wheel_series):
         visible = [r for r in records if frame in r["frames"]]
         assert len(series.ground_truth(frame)) == len(visible)
     assert sum(len(r["frames"]) for r in records) >= 5 * 3
+
+
+def test_wheel_flaws_recreates_a_sequences_flaws_without_rendering(wheel_series):
+    """The same arguments give the same flaws, voids included (flaws.json holds only their
+    centres and sizes); another seed gives others."""
+    sim, _ = wheel_series
+    poses = [sim.poses[f] for f in sorted(sim.poses)]
+    again = wheel_flaws(Wheel(), poses, n_flaws=5, seed=11, size_mm=(2.0, 8.0),
+                        shrinkage_fraction=0.4)
+    assert [f.kind for f in again] == [f.kind for f in sim.flaws]
+    for mine, theirs in zip(again, sim.flaws, strict=True):
+        assert len(mine.voids) == len(theirs.voids)
+        for a, b in zip(mine.voids, theirs.voids, strict=True):
+            np.testing.assert_allclose(a.centre, b.centre)
+            np.testing.assert_allclose(a.size_mm, b.size_mm)
+            np.testing.assert_allclose(a.rotation, b.rotation)
+    other = wheel_flaws(Wheel(), poses, n_flaws=5, seed=12, size_mm=(2.0, 8.0))
+    assert not np.allclose([f.position_mm for f in other], [f.position_mm for f in sim.flaws])
 
 
 def test_flaw_centres_project_into_their_boxes(wheel_series):

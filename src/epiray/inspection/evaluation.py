@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 IOU_MIN = 0.3
+FLAW_DISTANCE_MM = 3.0  # a true flaw is found by an accepted one this close
 
 
 def box_matches(detections: np.ndarray, truth: np.ndarray, iou_min: float = IOU_MIN
@@ -134,8 +135,8 @@ class FlawScores:
                 "errors_mm": list(self.errors_mm)}
 
 
-def evaluate_flaws(positions: np.ndarray, truth: np.ndarray, max_distance_mm: float = 3.0
-                   ) -> FlawScores:
+def evaluate_flaws(positions: np.ndarray, truth: np.ndarray,
+                   max_distance_mm: float = FLAW_DISTANCE_MM) -> FlawScores:
     """Flaw-level figures of accepted 3-D flaws against true 3-D flaw centres.
 
     Parameters
@@ -247,7 +248,8 @@ def _by_frame(detections: list[dict]) -> dict[int, np.ndarray]:
     return {f: np.asarray(b, dtype=np.float64).reshape(-1, 4) for f, b in boxes.items()}
 
 
-def evaluate_series(document: dict, series, *, max_distance_mm: float = 3.0) -> list[dict]:
+def evaluate_series(document: dict, series, *,
+                    max_distance_mm: float = FLAW_DISTANCE_MM) -> list[dict]:
     """Every figure ``epiray evaluate`` prints, for a results document and its series.
 
     Box level for the tracked detections and for the single-view potential flaws (when the

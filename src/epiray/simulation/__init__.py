@@ -34,6 +34,7 @@ Phantoms live in their own coordinates (mm); a view's ``Pose`` maps them to X-ra
 - sequences: ``rotation_poses(n, step_deg)``, ``simulate_wheel_sequence(out_dir, *,
   n_frames=12, step_deg=5.0, n_flaws=6, seed=0, model=HyperbolicModel.c0001(), ...)`` and
   ``simulate_sequence(out_dir, part, poses, ...)`` write GDXray's layout + ``flaws.json``;
+  ``wheel_flaws(wheel, poses, n_flaws=6, seed=0, ...)`` gives the former's flaws unrendered;
   ``superimpose_flaws(series, out_dir, n_flaws=5, seed=0, ...)`` adds flaws to a real series.
 """
 
@@ -61,7 +62,13 @@ from .render import (
     render,
     transmission_image,
 )
-from .sequence import SimulatedSeries, rotation_poses, simulate_sequence, simulate_wheel_sequence
+from .sequence import (
+    SimulatedSeries,
+    rotation_poses,
+    simulate_sequence,
+    simulate_wheel_sequence,
+    wheel_flaws,
+)
 from .superimpose import AnnulusRegion, superimpose_flaws
 from .wheel import Wheel
 
@@ -72,5 +79,5 @@ __all__ = [
     "gas_pore", "mixed_transmission", "path_length_image", "random_dust", "random_flaws",
     "render", "rotation_poses", "shrinkage_cluster", "simulate_sequence",
     "simulate_wheel_sequence", "superimpose_flaws", "transmission", "transmission_image",
-    "truth_boxes",
+    "truth_boxes", "wheel_flaws",
 ]

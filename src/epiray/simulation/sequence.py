@@ -242,13 +242,47 @@ def simulate_wheel_sequence(out_dir, *, n_frames: int = 12, step_deg: float = 5.
     model = HyperbolicModel.c0001() if model is None else model
     wheel = Wheel() if wheel is None else wheel
     poses = rotation_poses(n_frames, step_deg) if poses is None else list(poses)
+    flaws = wheel_flaws(wheel, poses, n_flaws=n_flaws, seed=seed, model=model,
+                        size_mm=size_mm, shrinkage_fraction=shrinkage_fraction,
+                        min_views=min_views, min_contrast=min_contrast,
+                        detector=kwargs.get("detector"), spectrum=kwargs.get("spectrum"),
+                        energy_kev=kwargs.get("energy_kev"),
+                        image_size=kwargs.get("image_size", DEFAULT_IMAGE_SIZE))
+    return simulate_sequence(out_dir, wheel, poses, model=model, flaws=flaws, name=name,
+                             seed=seed, extra_files={VOLUME_FILE: wheel_volume_json(wheel)},
+                             **kwargs)
+
+
+def wheel_flaws(wheel: Wheel, poses: Sequence[Pose], *, n_flaws: int = 6, seed: int = 0,
+                model: HyperbolicModel | None = None, size_mm=(1.0, 8.0),
+                shrinkage_fraction: float = 0.25, min_views: int = 5,
+                min_contrast: float = 3.0, detector: Detector | None = None, spectrum=None,
+                energy_kev: float | None = None, image_size=DEFAULT_IMAGE_SIZE) -> list[Flaw]:
+    """The random flaws of :func:`simulate_wheel_sequence` for these arguments, without
+    rendering anything: the same seed gives the same flaws (their voids included, which
+    ``flaws.json`` does not hold), e.g. to render a flaw's own image without noise.
+
+    Parameters
+    ----------
+    wheel : Wheel
+    poses : sequence of Pose
+    n_flaws, seed, size_mm, shrinkage_fraction, min_views, min_contrast :
+        As for :func:`simulate_wheel_sequence`.
+    model : HyperbolicModel, optional
+        Default C0001's.
+    detector, spectrum, energy_kev, image_size : optional
+        As for :func:`simulate_sequence`.
+
+    Returns
+    -------
+    list of Flaw
+    """
+    model = HyperbolicModel.c0001() if model is None else model
     rng = np.random.default_rng(seed)
-    detector = kwargs.get("detector") or Detector()
-    spectrum = kwargs.get("spectrum")
+    detector = detector or Detector()
     if spectrum is None:
-        spectrum = (Spectrum.monochromatic(kwargs["energy_kev"])
-                    if kwargs.get("energy_kev") is not None else default_spectrum())
-    image_size = kwargs.get("image_size", DEFAULT_IMAGE_SIZE)
+        spectrum = (Spectrum.monochromatic(energy_kev) if energy_kev is not None
+                    else default_spectrum())
     needed = min(min_views, len(poses))
 
     def shows(voids) -> bool:
@@ -258,13 +292,10 @@ def simulate_wheel_sequence(out_dir, *, n_frames: int = 12, step_deg: float = 5.
         contrast, noise = flaw_contrast(flaw, wheel, model, seen, detector, spectrum)
         return int(((contrast >= min_contrast) & (contrast >= 3 * noise)).sum()) >= needed
 
-    flaws = random_flaws(wheel, n_flaws, rng, model=model, poses=poses, image_size=image_size,
-                         detector=detector, size_mm=size_mm,
-                         shrinkage_fraction=shrinkage_fraction, min_views=min_views,
-                         accept=shows)
-    return simulate_sequence(out_dir, wheel, poses, model=model, flaws=flaws, name=name,
-                             seed=seed, extra_files={VOLUME_FILE: wheel_volume_json(wheel)},
-                             **kwargs)
+    return random_flaws(wheel, n_flaws, rng, model=model, poses=poses, image_size=image_size,
+                        detector=detector, size_mm=size_mm,
+                        shrinkage_fraction=shrinkage_fraction, min_views=min_views,
+                        accept=shows)
 
 
 VOLUME_FILE = "casting_volume.json"

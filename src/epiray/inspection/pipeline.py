@@ -221,6 +221,8 @@ def _collect(model, poses, order: Sequence[int], images, tracks: list[Track],
     accepted = sorted((t for t in tracks if t.accepted), key=lambda t: -t.score)
     shape = evidence[0].shape
     viewset = ViewSet(model, poses)
+    fit_joint = mean_references is not None and params.reference_centres and params.joint_point
+    raw = [images[f] for f in order]
     flaws = []
     for group in merge_tracks(accepted, params.merge_px):
         members = [accepted[i] for i in group]
@@ -240,10 +242,8 @@ def _collect(model, poses, order: Sequence[int], images, tracks: list[Track],
         if len(members) > 1:  # one point for the merged flaw, from the per-view centres
             start, _ = viewset.triangulate(views, pixels)
             position, residuals = viewset.robust_refine(views, pixels, start, params.robust_px)
-            if (mean_references is not None and params.reference_centres
-                    and params.joint_point):
-                joint = joint_point(viewset, [images[f] for f in order], mean_references,
-                                    views, position, params)
+            if fit_joint:
+                joint = joint_point(viewset, raw, mean_references, views, position, params)
                 if joint is not None:
                     position = joint
                     residuals = np.linalg.norm(

@@ -48,6 +48,9 @@ FEW_VIEWS = 10  # a flaw in fewer frames entered or left the field at an end of 
 SNR_BANDS = (50.0, 100.0)  # the true flaws' recall is also counted in these SNR bands
 PX_PER_MM = 4.2  # median magnification of C0001's flaws (and the simulated wheels'), px/mm
 SYMMETRIC = InspectionParameters(symmetry_order=5)
+FLAWS_PER_SERIES = 6
+SUPERIMPOSED_SIZE_MM = (2.0, 6.0)
+SIMULATED_SIZE_MM = (2.0, 8.0)
 
 
 def _synthetic_series(folder: Path) -> Path:
@@ -67,18 +70,20 @@ def _synthetic_series(folder: Path) -> Path:
 
 
 def _flaw_figures(series, result, truth_positions):
+    """Flaw-level scores, the number of correct accepted flaws, and whether each true flaw
+    is found (bool (F,))."""
     from epiray.inspection.evaluation import box_matches, evaluate_flaws
 
-    scores = evaluate_flaws(np.array([f.position_mm for f in result.flaws]).reshape(-1, 3),
-                            truth_positions)
+    positions = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
+    scores = evaluate_flaws(positions, truth_positions)
+    near = np.linalg.norm(positions[:, None] - np.asarray(truth_positions).reshape(-1, 3)[None],
+                          axis=2) <= FLAW_DISTANCE_MM  # (flaws, truth), as evaluate_flaws
     correct = 0  # near a true flaw, or following ground-truth boxes (real flaws of C0001)
-    for flaw in result.flaws:
-        near = len(truth_positions) and np.linalg.norm(
-            truth_positions - flaw.position_mm, axis=1).min() <= FLAW_DISTANCE_MM
+    for flaw, close in zip(result.flaws, near, strict=True):
         hits = [box_matches(b[None], series.ground_truth(f)).any()
                 for f, b in zip(flaw.frames, flaw.boxes, strict=True)]
-        correct += bool(near or np.mean(hits) >= 0.5)
-    return scores, correct
+        correct += bool(close.any() or np.mean(hits) >= 0.5)
+    return scores, correct, near.any(axis=0)
 
 
 def _row(name, series, result, truth_positions=None, frames=None, total=None,
@@ -95,7 +100,7 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
     b = evaluate_boxes(result.detections, truth, frames)
     text = f"{name:22s} boxes R {b.recall:.3f} P {b.precision:.3f}"
     if truth_positions is not None:
-        s, correct = _flaw_figures(series, result, truth_positions)
+        s, correct, found = _flaw_figures(series, result, truth_positions)
         e = np.array(s.errors_mm)
         text += (f" | flaws found {s.found}/{s.truth}, correct {correct}/{len(result.flaws)}"
                  f" | 3-D error mean {e.mean() if e.size else np.nan:.2f} max "
@@ -107,7 +112,6 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
                                ("within_1mm", int((e <= 1).sum()))):
                 total.setdefault(key, []).append(value)
             if truth_views is not None and len(truth_positions):
-                found = _found_each(result, truth_positions)
                 few = np.asarray(truth_views) < FEW_VIEWS
                 for key, value in (("few_truth", few.sum()), ("few_found", found[few].sum()),
                                    ("many_truth", (~few).sum()),
@@ -116,14 +120,6 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
                 if truth_snr is not None:
                     total.setdefault("snr", []).extend(zip(truth_snr, found, strict=True))
     print(text, flush=True)
-
-
-def _found_each(result, truth_positions) -> np.ndarray:
-    """Whether each true flaw is found (an accepted flaw within ``FLAW_DISTANCE_MM``, as in
-    ``evaluate_flaws``), bool (F,)."""
-    found = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
-    distance = np.linalg.norm(found[:, None] - np.asarray(truth_positions)[None], axis=2)
-    return (distance <= FLAW_DISTANCE_MM).any(axis=0)
 
 
 def _summary(name, total):
@@ -160,17 +156,13 @@ def _reference_differences(series) -> dict:
     """Per frame of a series: its log image, the casting mask and the difference to the
     flaw-free reference from its symmetric copies (None where a frame has none), as the
     inspection with the symmetry declared computes them."""
-    from epiray.inspection.background import symmetric_backgrounds
+    from epiray.inspection.pipeline import view_references
     from epiray.inspection.potential import casting_mask, log_grey
 
-    p = SYMMETRIC
     images = [series.image(f) for f in series.frames]
     logs = [log_grey(image) for image in images]
-    masks = [casting_mask(image, p) for image in images]
-    references = symmetric_backgrounds(
-        logs, masks, series.poses(), series.model, p.symmetry_order,
-        max_offset_deg=p.copy_offset_deg, plane_z_mm=p.background_plane_z_mm,
-        dilation_px=p.background_dilation_px, align_px=p.background_align_px)
+    masks = [casting_mask(image, SYMMETRIC) for image in images]
+    references = view_references(logs, masks, series.poses(), series.model, SYMMETRIC)
     return {f: (log, mask, None if ref is None else ref.difference)
             for f, log, mask, ref in zip(series.frames, logs, masks, references, strict=True)}
 
@@ -216,7 +208,7 @@ def _superimposed_detectability(sup, records, original) -> np.ndarray:
 
 def _simulated_detectability(sim, records, seed: int) -> np.ndarray:
     """:func:`_detectability` of a simulated wheel's flaws (those of
-    ``simulate_wheel_sequence(..., seed=seed, size_mm=(2, 8))``): their image is the
+    ``simulate_wheel_sequence(..., seed=seed, size_mm=SIMULATED_SIZE_MM)``): their image is the
     noise-free 16-bit render with the flaws minus the one without (in the 8-bit log units
     of the inspection), the clutter the series' own difference to its references less that
     image."""
@@ -225,7 +217,8 @@ def _simulated_detectability(sim, records, seed: int) -> np.ndarray:
 
     poses = sim.poses()
     wheel, detector = Wheel(), Detector().with_(bits=16)
-    flaws = wheel_flaws(wheel, poses, n_flaws=len(records), seed=seed, size_mm=(2.0, 8.0))
+    flaws = wheel_flaws(wheel, poses, n_flaws=len(records), seed=seed,
+                        size_mm=SIMULATED_SIZE_MM)
     if not np.allclose([f.position_mm for f in flaws], [r["position_mm"] for r in records]):
         raise ValueError(f"{sim.path}: not the flaws of seed {seed}")
     flawed = FlawedPhantom(wheel, [v for f in flaws for v in f.voids])
@@ -287,7 +280,8 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -
             for seed in sup_seeds:
                 out = Path(tmp) / f"sup{seed}" / "C0001"
                 if not (out / "flaws.json").is_file():
-                    superimpose_flaws(series, out, n_flaws=6, seed=seed, size_mm=(2.0, 6.0))
+                    superimpose_flaws(series, out, n_flaws=FLAWS_PER_SERIES, seed=seed,
+                                      size_mm=SUPERIMPOSED_SIZE_MM)
                 sup = load_gdxray(out)
                 truth, views = _truth(out / "flaws.json")
                 snr = _superimposed_detectability(sup, read_flaws(out / "flaws.json"),
@@ -302,8 +296,8 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -
         for seed in sim_seeds:
             out = Path(tmp) / f"sim{seed}" / "S0001"
             if not (out / "flaws.json").is_file():
-                simulate_wheel_sequence(out, n_frames=36, n_flaws=6, seed=seed,
-                                        size_mm=(2.0, 8.0))
+                simulate_wheel_sequence(out, n_frames=36, n_flaws=FLAWS_PER_SERIES, seed=seed,
+                                        size_mm=SIMULATED_SIZE_MM)
             sim = load_gdxray(out)
             result, _, _ = inspect_series(sim)
             truth, views = _truth(out / "flaws.json")

@@ -152,7 +152,7 @@ def test_simulated_half_turn_meets_the_targets(wheel_36):
     scores = evaluate_flaws(found, truth)
     boxes = evaluate_boxes(result.detections, {f: series.ground_truth(f) for f in series.frames})
     # Measured (seed 0): 6 of 6 flaws, none false; boxes R 0.975, P 0.987; 3-D error mean
-    # 0.57 mm, 5 of 6 within 1 mm, max 1.64 mm. With the centres of the difference images
+    # 0.54 mm, 5 of 6 within 1 mm, max 1.64 mm. With the centres of the difference images
     # alone (reference_centres off) the mean was 1.0 mm and the max 2.7 mm: a flaw over a
     # seam along an edge lost its part there. The max is the 7.9 mm pore, seen over 65
     # degrees: triangulated per-view centres put it 1.03 mm off, the joint point (a Gaussian

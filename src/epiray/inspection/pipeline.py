@@ -10,7 +10,7 @@ import numpy as np
 
 from ..geometry.model import ProjectionModel
 from ..geometry.pose import Pose
-from .background import symmetric_backgrounds
+from .background import SymmetricBackground, symmetric_backgrounds
 from .features import boxes_around, region_features
 from .matching import match_pairs, rotation_angles
 from .parameters import InspectionParameters
@@ -95,6 +95,37 @@ class InspectionResult:
     single_view_features: dict = field(repr=False, default_factory=dict)
 
 
+def view_references(log_images: Sequence[np.ndarray], masks: Sequence[np.ndarray],
+                    poses: Sequence[Pose], model: ProjectionModel,
+                    params: InspectionParameters) -> list[SymmetricBackground | None] | None:
+    """Each view's flaw-free reference from its symmetric copies, as the parameters ask.
+
+    Parameters
+    ----------
+    log_images, masks : sequence of ndarray (H, W)
+        :func:`~epiray.inspection.potential.log_grey` and
+        :func:`~epiray.inspection.potential.casting_mask` of each view.
+    poses : sequence of Pose
+    model : ProjectionModel
+    params : InspectionParameters
+        ``symmetry_order`` and ``copy_offset_deg`` (no references unless both are set) and
+        the ``background_*`` parameters.
+
+    Returns
+    -------
+    list of SymmetricBackground or None, or None
+        One per view (None where a view has no copy;
+        :func:`~epiray.inspection.background.symmetric_backgrounds`); None when the
+        parameters ask for no references.
+    """
+    if params.symmetry_order <= 1 or params.copy_offset_deg <= 0:
+        return None
+    return symmetric_backgrounds(
+        log_images, masks, poses, model, params.symmetry_order,
+        max_offset_deg=params.copy_offset_deg, plane_z_mm=params.background_plane_z_mm,
+        dilation_px=params.background_dilation_px, align_px=params.background_align_px)
+
+
 def single_view_boxes(image: np.ndarray, frame: FrameEvidence,
                       params: InspectionParameters) -> tuple[np.ndarray, dict]:
     """Boxes and features of the potential flaws of one frame.
@@ -162,12 +193,10 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
     pose_list = [poses[f] for f in order]
     logs = [log_grey(images[f]) for f in order]
     masks = [casting_mask(images[f], params) for f in order]
-    backgrounds = [None] * len(order)
-    if params.symmetry_order > 1 and params.copy_offset_deg > 0:
-        backgrounds = symmetric_backgrounds(
-            logs, masks, pose_list, model, params.symmetry_order,
-            max_offset_deg=params.copy_offset_deg, plane_z_mm=params.background_plane_z_mm,
-            dilation_px=params.background_dilation_px, align_px=params.background_align_px)
+    backgrounds = view_references(logs, masks, pose_list, model, params)
+    if backgrounds is None:
+        backgrounds = [None] * len(order)
+    else:
         timings["references"] = time.perf_counter() - t0
         t0 = time.perf_counter()
     evidence = [analyse_frame(images[f], params, bg, log_image=log, mask=mask)

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from epiray.inspection.features import boxes_around, fit_blob_centre, region_features
+from epiray.inspection.features import (
+    boxes_around,
+    fit_blob_centre,
+    fit_blob_centres,
+    region_features,
+)
 from epiray.inspection.parameters import InspectionParameters
 from epiray.inspection.potential import LOG_UNITS, analyse_frame, blob_response, casting_mask
 from inspection_synth import blob
@@ -113,3 +118,29 @@ def test_blob_centre_against_a_reference_is_not_pulled_by_an_edge():
     reference[25, 35] = np.nan
     assert fit_blob_centre(image, start, 3.0, 8, reference=reference).tolist() == \
         start.tolist()
+
+
+def test_blob_centres_fitted_together_are_those_fitted_one_by_one():
+    # A batch mixes blobs that converge, one too near the border (start returned), one
+    # with no reference (start kept) and one whose reference has a hole (start returned):
+    # each blob's result must not depend on the others in the batch.
+    image, reference, centre = _flaw_beside_an_edge(30.2)
+    holed = reference.copy()
+    holed[25, 35] = np.nan
+    starts = np.array([centre + (0.8, -0.6), centre + (-1.0, 0.5), (3.0, 3.0),
+                       centre + (0.3, 0.3), centre + (0.5, 0.0)])
+    refs = [reference, reference, reference, None, holed]
+    together = fit_blob_centres([image] * 5, starts, 3.0, 8, references=refs)
+    alone = [x if r is None else fit_blob_centre(image, x, 3.0, 8, reference=r)
+             for x, r in zip(starts, refs, strict=True)]
+    np.testing.assert_allclose(together, alone, atol=1e-9)
+    assert np.linalg.norm(together[:2] - centre, axis=1).max() < 0.12
+    assert together[2:].tolist() == starts[2:].tolist()
+    # Without references, blobs of different images and widths, fitting the width too.
+    yy, xx = np.mgrid[:50, :50]
+    truth = np.array([[24.3, 25.6], [20.8, 27.1], [27.5, 22.2]])
+    images = [100 * np.exp(0.01 * yy + 0.15 * np.exp(-((xx - x) ** 2 + (yy - y) ** 2)
+                                                      / (2 * s ** 2)))
+              for (x, y), s in zip(truth, (2.0, 3.5, 5.0), strict=True)]
+    fitted = fit_blob_centres(images, np.rint(truth) + 1.0, 3.0, 14, fit_sigma=True)
+    assert np.abs(fitted - truth).max() < 0.02

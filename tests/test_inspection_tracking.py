@@ -16,6 +16,7 @@ from epiray.inspection.tracking import (
     Track,
     _final_point,
     _reject_ghosts,
+    _search_peaks,
     _weak_track_test,
     completeness,
     merge_tracks,
@@ -360,3 +361,44 @@ def test_position_sigma_matches_the_spread_of_noisy_triangulations():
     assert np.allclose(sigma, spread, rtol=0.15)
     assert sigma[2] > 3 * max(sigma[0], sigma[1])
     assert np.isnan(views.position_sigma(np.arange(1), truth, np.ones(1))).all()
+
+
+def test_peak_search_matches_a_pixel_by_pixel_search():
+    # Random responses with flat zero areas; centres inside, at the borders, outside and
+    # NaN. The reference search visits every pixel within the radius in row order.
+    from epiray.inspection.potential import FrameEvidence
+
+    rng = np.random.default_rng(3)
+    h, w = 40, 50
+    frames = []
+    for _ in range(6):
+        response = rng.gamma(2.0, 1.0, (h, w)).astype(np.float32)
+        response[rng.random((h, w)) < 0.3] = 0.0
+        frames.append(FrameEvidence(np.ones((h, w), bool), response, response,
+                                    np.linspace(0, 12, 81), np.zeros((0, 2)), np.zeros(0)))
+    centres = np.array([[20.3, 17.8], [0.4, 2.2], [49.6, 39.1], [60.0, 20.0],
+                        [np.nan, 5.0], [25.0, -3.2]])
+    radius = 3.0
+    pixels, evidence = _search_peaks(frames, centres, radius)
+    for frame, c, x, e in zip(frames, centres, pixels, evidence, strict=True):
+        best, at = 0.0, None
+        if np.isfinite(c).all():
+            for yy in range(h):
+                for xx in range(w):
+                    near = (abs(xx - round(c[0])) <= 3 and abs(yy - round(c[1])) <= 3
+                            and (xx - c[0]) ** 2 + (yy - c[1]) ** 2 <= radius ** 2)
+                    if near and frame.response[yy, xx] > best:
+                        best, at = frame.response[yy, xx], (xx, yy)
+        if at is None:
+            assert np.isnan(x).all() and np.isnan(e)
+            continue
+        wsum = sx = sy = 0.0
+        for yy in range(at[1] - 1, at[1] + 2):
+            for xx in range(at[0] - 1, at[0] + 2):
+                if 0 <= yy < h and 0 <= xx < w and abs(xx - round(c[0])) <= 3 and \
+                        abs(yy - round(c[1])) <= 3 and \
+                        (xx - c[0]) ** 2 + (yy - c[1]) ** 2 <= radius ** 2:
+                    v = float(frame.response[yy, xx])
+                    wsum, sx, sy = wsum + v, sx + v * xx, sy + v * yy
+        np.testing.assert_allclose(x, [sx / wsum, sy / wsum], atol=1e-5)
+        assert e == pytest.approx(float(frame.evidence(best)))

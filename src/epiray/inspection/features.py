@@ -6,6 +6,8 @@ centres (fancy indexing, no loop over regions).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 RADIUS_PX = 12  # half-side of the window the features look at
@@ -30,12 +32,14 @@ _GEOMETRY: dict = {}
 
 
 def _windows(image: np.ndarray, centres: np.ndarray, half: int) -> np.ndarray:
-    padded = np.pad(image.astype(np.float32), half, mode="edge")
+    """``(K, 2 half + 1, 2 half + 1)`` float32 windows; beyond the border the edge pixel
+    repeats (indices clipped: the same as edge padding, without copying the image)."""
+    h, w = image.shape
     c = np.rint(centres).astype(np.intp)
     offsets = np.arange(-half, half + 1)
-    rows = c[:, 1, None, None] + half + offsets[None, :, None]
-    cols = c[:, 0, None, None] + half + offsets[None, None, :]
-    return padded[rows, cols]
+    rows = np.clip(c[:, 1, None, None] + offsets[None, :, None], 0, h - 1)
+    cols = np.clip(c[:, 0, None, None] + offsets[None, None, :], 0, w - 1)
+    return image[rows, cols].astype(np.float32)
 
 
 def region_features(image: np.ndarray, centres: np.ndarray) -> dict[str, np.ndarray]:
@@ -177,7 +181,8 @@ def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0,
     instead: the part's edges as the reference shows them, shifted to first order by a
     fraction of a pixel where the copies are not exactly aligned. Falls back to ``pixel``
     when the fit does not converge to a bright blob within ``max(3, radius / 2)`` px, or
-    when the reference does not cover the whole window.
+    when the reference does not cover the whole window. One blob of
+    :func:`fit_blob_centres`.
 
     Parameters
     ----------
@@ -211,56 +216,126 @@ def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0,
     >>> np.round(fit_blob_centre(wide, (19, 20), 3.0, 15, fit_sigma=True), 1).tolist()
     [21.4, 19.6]
     """
-    pixel = np.asarray(pixel, dtype=np.float64)
-    h, w = image.shape
-    gx, gy = int(round(pixel[0])), int(round(pixel[1]))
-    if not (radius <= gx < w - radius and radius <= gy < h - radius):
-        return pixel
-    window = (slice(gy - radius, gy + radius + 1), slice(gx - radius, gx + radius + 1))
-    win = np.log1p(image[window].astype(np.float64)).ravel()
+    return fit_blob_centres([image], np.reshape(pixel, (1, 2)), sigma, radius, iterations,
+                            fit_sigma, None if reference is None else [reference])[0]
+
+
+def fit_blob_centres(images: Sequence[np.ndarray], pixels, sigma: float = 2.0,
+                     radius: int = FIT_RADIUS_PX, iterations: int = 12,
+                     fit_sigma: bool = False,
+                     references: Sequence[np.ndarray | None] | None = None) -> np.ndarray:
+    """:func:`fit_blob_centre` of K blobs at once (one Gauss-Newton over all of them).
+
+    Parameters
+    ----------
+    images : sequence of ndarray (H, W), length K
+        The image each blob is fitted in (the same one may repeat).
+    pixels : array_like, (K, 2)
+        Starting centres ``(x, y)``, px.
+    sigma, radius, iterations, fit_sigma
+        As :func:`fit_blob_centre`, the same for every blob.
+    references : sequence of ndarray (H, W) or None, length K, optional
+        Each blob's flaw-free reference; a blob whose entry is None keeps its start (with
+        ``references`` given, only blobs with a reference are fitted).
+
+    Returns
+    -------
+    ndarray, (K, 2)
+        Each blob's centre, or its start where its fit falls back (see
+        :func:`fit_blob_centre`).
+
+    Examples
+    --------
+    >>> yy, xx = np.mgrid[:40, :40]
+    >>> imgs = [100 * np.exp(0.15 * np.exp(-((xx - cx) ** 2 + (yy - 19.6) ** 2) / 8.0))
+    ...         for cx in (18.7, 21.2)]
+    >>> np.round(fit_blob_centres(imgs, [(19, 20), (21, 20)]), 2).tolist()
+    [[18.7, 19.6], [21.2, 19.6]]
+    """
+    pixels = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+    out = pixels.copy()
+    corner = np.rint(pixels).astype(np.intp)
     u, v = window_offsets(radius)
-    ref = None
-    if reference is not None:
-        ref = np.asarray(reference[window], dtype=np.float64)
-        if not np.isfinite(ref).all():
-            return pixel
-    background = background_columns(u, v, ref)
-    n = background.shape[1]  # the Gaussian's amplitude, then its centre
-    u0, v0 = pixel[0] - gx, pixel[1] - gy
-    s2 = sigma * sigma
-    params = None
+    windows, refs, items = [], [], []
+    for i, (image, (gx, gy)) in enumerate(zip(images, corner, strict=True)):
+        h, w = image.shape
+        if not (radius <= gx < w - radius and radius <= gy < h - radius):
+            continue
+        window = (slice(gy - radius, gy + radius + 1), slice(gx - radius, gx + radius + 1))
+        if references is not None:
+            if references[i] is None:
+                continue
+            ref = np.asarray(references[i][window], dtype=np.float64)
+            if not np.isfinite(ref).all():
+                continue
+            refs.append(ref)
+        windows.append(np.log1p(image[window].astype(np.float64)).ravel())
+        items.append(i)
+    if not items:
+        return out
+    items = np.array(items)
+    win = np.stack(windows)  # (B, N)
+    background = np.stack([background_columns(u, v, r) for r in refs]) if refs else \
+        np.broadcast_to(background_columns(u, v), (len(items),) + u.shape + (3,))
+    n = background.shape[2]  # the Gaussian's amplitude, then its centre
+    u0 = pixels[items, 0] - corner[items, 0]
+    v0 = pixels[items, 1] - corner[items, 1]
+    s2 = np.full(len(items), float(sigma) ** 2)
+    active = np.ones(len(items), bool)  # still iterating
+    failed = np.zeros(len(items), bool)
+    fitted = np.zeros(len(items), bool)  # took at least one step
     for _ in range(iterations):
-        r2 = (u - u0) ** 2 + (v - v0) ** 2
-        g = np.exp(-r2 / (2 * s2))
-        design = np.concatenate([background, g[:, None]], axis=1)
-        lin = np.linalg.lstsq(design, win, rcond=None)[0]
-        amp = lin[n]
-        if amp <= 0:
-            return pixel
+        a = np.nonzero(active)[0]
+        if a.size == 0:
+            break
+        du_, dv_ = u[None] - u0[a, None], v[None] - v0[a, None]  # (A, N)
+        r2 = du_ ** 2 + dv_ ** 2
+        g = np.exp(-r2 / (2 * s2[a, None]))
+        design = np.concatenate([background[a], g[..., None]], axis=2)
+        lin = _least_squares(design, win[a])
+        amp = lin[:, n]
+        bad = amp <= 0
+        failed[a[bad]] = True
+        active[a[bad]] = False
         # Linearise in the centre too: d model / d u0 = A g (u - u0) / s2 (and in log s2).
-        extra = [amp * g * (u - u0) / s2, amp * g * (v - v0) / s2]
+        ag = amp[:, None] * g
+        extra = [ag * du_ / s2[a, None], ag * dv_ / s2[a, None]]
         if fit_sigma:
-            extra.append(amp * g * r2 / (2 * s2))
-        jac = np.concatenate([design, np.stack(extra, axis=1)], axis=1)
-        resid = win - design @ lin
-        step = np.linalg.lstsq(jac, resid, rcond=None)[0]
-        du, dv = step[n + 1], step[n + 2]
+            extra.append(ag * r2 / (2 * s2[a, None]))
+        jac = np.concatenate([design, np.stack(extra, axis=2)], axis=2)
+        resid = win[a] - np.einsum("anj,aj->an", design, lin)
+        step = _least_squares(jac, resid)
+        step[bad] = 0.0
+        du, dv = step[:, n + 1], step[:, n + 2]
         # Damped: at most half a blob width per iteration (large windows on curved
         # backgrounds otherwise throw the first Gauss-Newton step out of the blob).
         move = np.hypot(du, dv)
-        if move > 0.5 * np.sqrt(s2):
-            du, dv = du * 0.5 * np.sqrt(s2) / move, dv * 0.5 * np.sqrt(s2) / move
-        u0, v0 = u0 + du, v0 + dv
+        limit = 0.5 * np.sqrt(s2[a])
+        shrink = np.where(move > limit, limit / np.maximum(move, 1e-300), 1.0)
+        du, dv = du * shrink, dv * shrink
+        ok = ~bad
+        u0[a[ok]] += du[ok]
+        v0[a[ok]] += dv[ok]
         if fit_sigma:
-            s2 = float(np.clip(s2 * np.exp(np.clip(step[n + 3], -0.5, 0.5)), 0.5,
-                               radius ** 2))
-        params = (u0, v0)
-        if abs(du) < 1e-3 and abs(dv) < 1e-3:
-            break
-    if params is None or not np.isfinite(params).all() or \
-            np.hypot(*params) > max(3.0, radius / 2):
-        return pixel
-    return np.array([gx + u0, gy + v0])
+            s2[a[ok]] = np.clip(s2[a[ok]] * np.exp(np.clip(step[ok, n + 3], -0.5, 0.5)), 0.5,
+                                radius ** 2)
+        fitted[a[ok]] = True
+        converged = ok & (np.abs(du) < 1e-3) & (np.abs(dv) < 1e-3)
+        active[a[converged]] = False
+    with np.errstate(invalid="ignore"):
+        good = fitted & ~failed & np.isfinite(u0) & np.isfinite(v0) & \
+            (np.hypot(u0, v0) <= max(3.0, radius / 2))
+    out[items[good], 0] = corner[items[good], 0] + u0[good]
+    out[items[good], 1] = corner[items[good], 1] + v0[good]
+    return out
+
+
+def _least_squares(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Least-squares solutions of a stack of systems ``a x = b``, ``a`` (K, N, M), ``b``
+    (K, N) -> (K, M); minimum norm where ``a`` is rank-deficient, as ``numpy.linalg.lstsq``
+    with its default cut-off."""
+    cutoff = np.finfo(np.float64).eps * max(a.shape[1], a.shape[2])
+    return np.einsum("kmn,kn->km", np.linalg.pinv(a, rcond=cutoff), b)
 
 
 def scale_space_centre(image: np.ndarray, pixel, sigmas, search_px: float = 6.0

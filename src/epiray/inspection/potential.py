@@ -85,7 +85,7 @@ def log_grey(image: np.ndarray) -> np.ndarray:
     """
     image = np.asarray(image)
     if image.dtype == np.uint8:
-        return _LOG_LUT[image]
+        return cv2.LUT(image, _LOG_LUT)
     scale = 255.0 / max(float(image.max()), 1.0)  # 16-bit: same units as 8-bit
     return (LOG_UNITS * np.log1p(image.astype(np.float32) * scale)).astype(np.float32)
 

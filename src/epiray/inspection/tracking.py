@@ -40,7 +40,7 @@ import numpy as np
 
 from .features import (
     FIT_RADIUS_PX,
-    fit_blob_centre,
+    fit_blob_centres,
     fit_radius,
     region_features,
     scale_space_centre,
@@ -133,29 +133,66 @@ def score_hypotheses(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses
     return score
 
 
-def _search_peak(frame: FrameEvidence, centre: np.ndarray, radius: float):
-    """Strongest response within ``radius`` of ``centre``: (pixel (2,), evidence) or None."""
-    h, w = frame.shape
-    if not np.isfinite(centre).all():
-        return None
+def _search_peaks(frames: Sequence[FrameEvidence], centres: np.ndarray, radius: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Strongest response within ``radius`` of each centre, in its own frame.
+
+    Parameters
+    ----------
+    frames : sequence of FrameEvidence, length V
+    centres : ndarray, (V, 2)
+        Where to search in each, px.
+    radius : float, px
+
+    Returns
+    -------
+    pixels : ndarray, (V, 2)
+        The peak (the centroid of the response over the 3x3 around the maximum: steady on
+        the broad, noisy peaks of real flaws; see _precise_centre for the final estimate);
+        NaN where nothing positive lies within ``radius``.
+    evidence : ndarray, (V,)
+        Its evidence; NaN where no peak.
+    """
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+    n = len(centres)
+    pixels, evidence = np.full((n, 2), np.nan), np.full(n, np.nan)
+    finite = np.isfinite(centres).all(axis=1)
+    if not finite.any():
+        return pixels, evidence
     r = int(np.ceil(radius))
-    cx, cy = int(round(centre[0])), int(round(centre[1]))
-    x0, x1, y0, y1 = max(cx - r, 0), min(cx + r + 1, w), max(cy - r, 0), min(cy + r + 1, h)
-    if x0 >= x1 or y0 >= y1:
-        return None
-    patch = frame.response[y0:y1, x0:x1]
-    yy, xx = np.mgrid[y0:y1, x0:x1]
-    patch = np.where((xx - centre[0]) ** 2 + (yy - centre[1]) ** 2 <= radius ** 2, patch, -1.0)
-    i = int(np.argmax(patch))
-    if patch.flat[i] <= 0:
-        return None
-    # Sub-pixel: centroid of the response over the 3x3 around the maximum (steady on the
-    # broad, noisy peaks of real flaws; see _precise_centre for the final estimate).
-    py, px = np.unravel_index(i, patch.shape)
-    ys, xs = slice(max(py - 1, 0), py + 2), slice(max(px - 1, 0), px + 2)
-    wgt = np.clip(patch[ys, xs], 0, None)
-    pix = np.array([(xx[ys, xs] * wgt).sum(), (yy[ys, xs] * wgt).sum()]) / wgt.sum()
-    return pix, float(frame.evidence(patch.flat[i]))
+    offsets = np.arange(-r - 1, r + 2)  # the search square and a ring for the 3x3
+    corner = np.zeros((n, 2), np.intp)
+    corner[finite] = np.rint(centres[finite]).astype(np.intp)
+    xs = corner[:, 0, None, None] + offsets[None, None, :]  # (V, 1, S)
+    ys = corner[:, 1, None, None] + offsets[None, :, None]  # (V, S, 1)
+    h, w = frames[0].shape
+    inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
+    square = (np.abs(offsets) <= r)
+    inside &= square[None, None, :] & square[None, :, None]
+    inside &= (xs - centres[:, 0, None, None]) ** 2 + (ys - centres[:, 1, None, None]) ** 2 \
+        <= radius ** 2
+    rows, cols = np.clip(ys, 0, h - 1), np.clip(xs, 0, w - 1)
+    patch = np.stack([frames[k].response[rows[k], cols[k]] for k in range(n)])  # (V, S, S)
+    patch = np.where(inside & finite[:, None, None], patch, -1.0)
+    size = len(offsets)
+    best = np.argmax(patch.reshape(n, -1), axis=1)
+    py, px = np.divmod(best, size)
+    peak = patch.reshape(n, -1)[np.arange(n), best]
+    hit = peak > 0
+    # 3x3 around the maximum (never beyond the ring of -1 that pads the search square)
+    d = np.array([-1, 0, 1])
+    ny = np.clip(py[:, None, None] + d[None, :, None], 0, size - 1)
+    nx = np.clip(px[:, None, None] + d[None, None, :], 0, size - 1)
+    wgt = np.clip(patch[np.arange(n)[:, None, None], ny, nx], 0, None)  # (V, 3, 3)
+    gx = xs[np.arange(n)[:, None, None], 0, nx]
+    gy = ys[np.arange(n)[:, None, None], ny, 0]
+    total = wgt.sum(axis=(1, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        centroid = np.stack([(gx * wgt).sum(axis=(1, 2)), (gy * wgt).sum(axis=(1, 2))],
+                            axis=1) / total[:, None]
+    pixels[hit] = centroid[hit]
+    evidence[hit] = [frames[k].evidence(peak[k]) for k in np.nonzero(hit)[0]]
+    return pixels, evidence
 
 
 def _precise_centre(frame: FrameEvidence, pixel: np.ndarray) -> np.ndarray:
@@ -178,12 +215,10 @@ def _precise_centre(frame: FrameEvidence, pixel: np.ndarray) -> np.ndarray:
 def _look(views: ViewSet, frames, position, window, radius, params):
     """Peaks near the predicted point in the window views with enough evidence."""
     predicted = views.project(position[None], window)[:, 0]
-    found = [(k, _search_peak(frames[k], p, radius))
-             for k, p in zip(window, predicted, strict=True)]
-    found = [(k, hit) for k, hit in found if hit and hit[1] >= params.look_evidence]
-    return (np.array([k for k, _ in found], dtype=int),
-            np.array([hit[0] for _, hit in found]).reshape(-1, 2),
-            np.array([hit[1] for _, hit in found]))
+    pixels, evidence = _search_peaks([frames[k] for k in window], predicted, radius)
+    with np.errstate(invalid="ignore"):
+        found = evidence >= params.look_evidence  # (NaN: no peak)
+    return np.asarray(window, dtype=int)[found], pixels[found], evidence[found]
 
 
 def _trim_tails(seen: np.ndarray, min_run: int = 3) -> np.ndarray:
@@ -385,12 +420,11 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
                          for k, x in zip(track.views, track.pixels, strict=True)]
                 sigma = max(params.fit_sigma_px, float(np.median([f[1] for f in found])))
                 window = fit_radius(sigma, 20)
-                track.pixels = np.array([fit_blob_centre(images[k], f[0], sigma, window)
-                                         for k, f in zip(track.views, found, strict=True)])
+                track.pixels = fit_blob_centres([images[k] for k in track.views],
+                                                [f[0] for f in found], sigma, window)
             elif images is not None:
-                track.pixels = np.array([fit_blob_centre(images[k], x, sigma, window)
-                                         for k, x in zip(track.views, track.pixels,
-                                                         strict=True)])
+                track.pixels = fit_blob_centres([images[k] for k in track.views],
+                                                track.pixels, sigma, window)
             _final_point(views, track, params, with_references)
             if track.accepted and track.score < params.min_score:
                 _weak_track_test(track, images, params)
@@ -434,10 +468,9 @@ def _reference_position(views: ViewSet, track: Track, raw_images: Sequence[np.nd
     which is millimetres of depth; the joint fit (:mod:`epiray.inspection.multiview_fit`)
     explains every window with one point and one blob scale, chosen over all views.
     """
-    track.pixels = np.array([
-        x if mean_references[k] is None else
-        fit_blob_centre(raw_images[k], x, sigma, window, reference=mean_references[k])
-        for k, x in zip(track.views, track.pixels, strict=True)])
+    track.pixels = fit_blob_centres([raw_images[k] for k in track.views], track.pixels,
+                                    sigma, window,
+                                    references=[mean_references[k] for k in track.views])
     track.position, track.residuals = views.robust_refine(track.views, track.pixels,
                                                           track.position, params.robust_px)
     if not params.joint_point:

@@ -144,3 +144,17 @@ def test_blob_centres_fitted_together_are_those_fitted_one_by_one():
               for (x, y), s in zip(truth, (2.0, 3.5, 5.0), strict=True)]
     fitted = fit_blob_centres(images, np.rint(truth) + 1.0, 3.0, 14, fit_sigma=True)
     assert np.abs(fitted - truth).max() < 0.02
+
+
+def test_stacked_least_squares_is_numpy_lstsq_even_when_rank_deficient():
+    from epiray.inspection.features import _least_squares
+
+    rng = np.random.default_rng(11)
+    a = rng.normal(size=(6, 300, 8))
+    a[:, :, 0] *= 1e3  # badly scaled columns (a reference in log units beside offsets)
+    a[:, :, 1] *= 1e-3
+    a[0, :, 3] = 0.0  # a reference without gradient over the window
+    a[1, :, 5] = a[1, :, 4]  # two equal columns
+    b = rng.normal(size=(6, 300))
+    expected = np.array([np.linalg.lstsq(m, v, rcond=None)[0] for m, v in zip(a, b)])
+    np.testing.assert_allclose(_least_squares(a, b), expected, rtol=1e-8, atol=1e-12)

@@ -332,10 +332,29 @@ def fit_blob_centres(images: Sequence[np.ndarray], pixels, sigma: float = 2.0,
 
 def _least_squares(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Least-squares solutions of a stack of systems ``a x = b``, ``a`` (K, N, M), ``b``
-    (K, N) -> (K, M); minimum norm where ``a`` is rank-deficient, as ``numpy.linalg.lstsq``
-    with its default cut-off."""
-    cutoff = np.finfo(np.float64).eps * max(a.shape[1], a.shape[2])
-    return np.einsum("kmn,kn->km", np.linalg.pinv(a, rcond=cutoff), b)
+    (K, N) -> (K, M), as ``numpy.linalg.lstsq`` would give each.
+
+    By the normal equations of the column-scaled systems, M x M and cheap for these tall
+    windows (an SVD of each window costs ten times more). Systems that are ill-conditioned
+    even when scaled (``cond(a) > 1e5``; for instance a reference without gradient over the
+    window) take the minimum-norm solution of the pseudo-inverse, lstsq's default cut-off.
+    """
+    transposed = a.transpose(0, 2, 1)
+    normal = transposed @ a
+    norms = np.sqrt(np.diagonal(normal, axis1=1, axis2=2))  # of a's columns
+    scale = 1.0 / np.where(norms > 0, norms, 1.0)
+    normal = normal * scale[:, :, None] * scale[:, None, :]
+    rhs = (transposed @ b[..., None])[..., 0] * scale
+    out = np.empty(rhs.shape)
+    eig = np.linalg.eigvalsh(normal)  # ascending
+    good = eig[:, 0] > 1e-10 * eig[:, -1]  # cond(a) < 1e5
+    if good.any():
+        out[good] = np.linalg.solve(normal[good], rhs[good, :, None])[..., 0] * scale[good]
+    if not good.all():
+        cutoff = np.finfo(np.float64).eps * max(a.shape[1], a.shape[2])
+        out[~good] = np.einsum("kmn,kn->km", np.linalg.pinv(a[~good], rcond=cutoff),
+                               b[~good])
+    return out
 
 
 def scale_space_centre(image: np.ndarray, pixel, sigmas, search_px: float = 6.0

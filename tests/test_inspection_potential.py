@@ -156,5 +156,5 @@ def test_stacked_least_squares_is_numpy_lstsq_even_when_rank_deficient():
     a[0, :, 3] = 0.0  # a reference without gradient over the window
     a[1, :, 5] = a[1, :, 4]  # two equal columns
     b = rng.normal(size=(6, 300))
-    expected = np.array([np.linalg.lstsq(m, v, rcond=None)[0] for m, v in zip(a, b)])
+    expected = np.array([np.linalg.lstsq(m, v, rcond=None)[0] for m, v in zip(a, b, strict=True)])
     np.testing.assert_allclose(_least_squares(a, b), expected, rtol=1e-8, atol=1e-12)

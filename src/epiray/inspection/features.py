@@ -303,7 +303,7 @@ def fit_blob_centres(images: Sequence[np.ndarray], pixels, sigma: float = 2.0,
         if fit_sigma:
             extra.append(ag * r2 / (2 * s2[a, None]))
         jac = np.concatenate([design, np.stack(extra, axis=2)], axis=2)
-        resid = win[a] - np.einsum("anj,aj->an", design, lin)
+        resid = win[a] - (design @ lin[..., None])[..., 0]
         step = _least_squares(jac, resid)
         step[bad] = 0.0
         du, dv = step[:, n + 1], step[:, n + 2]

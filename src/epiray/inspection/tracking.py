@@ -160,15 +160,15 @@ def _search_peaks(frames: Sequence[FrameEvidence], centres: np.ndarray, radius: 
     if not finite.any():
         return pixels, evidence
     r = int(np.ceil(radius))
-    offsets = np.arange(-r - 1, r + 2)  # the search square and a ring for the 3x3
+    # The search square and a ring around it for the 3x3; the ring lies more than
+    # ``radius`` from the centre (r + 1 px from its rounding), so it is never searched.
+    offsets = np.arange(-r - 1, r + 2)
     corner = np.zeros((n, 2), np.intp)
     corner[finite] = np.rint(centres[finite]).astype(np.intp)
     xs = corner[:, 0, None, None] + offsets[None, None, :]  # (V, 1, S)
     ys = corner[:, 1, None, None] + offsets[None, :, None]  # (V, S, 1)
     h, w = frames[0].shape
     inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
-    square = (np.abs(offsets) <= r)
-    inside &= square[None, None, :] & square[None, :, None]
     inside &= (xs - centres[:, 0, None, None]) ** 2 + (ys - centres[:, 1, None, None]) ** 2 \
         <= radius ** 2
     rows, cols = np.clip(ys, 0, h - 1), np.clip(xs, 0, w - 1)

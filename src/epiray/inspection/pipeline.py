@@ -15,7 +15,7 @@ from .features import boxes_around, region_features
 from .matching import match_pairs, rotation_angles
 from .parameters import InspectionParameters
 from .potential import LOG_UNITS, FrameEvidence, analyse_frame, casting_mask, log_grey
-from .tracking import Track, joint_point, merge_tracks, score_hypotheses, track_flaws
+from .tracking import Track, joint_refit, merge_tracks, score_hypotheses, track_flaws
 from .views import ViewSet
 
 
@@ -272,11 +272,8 @@ def _collect(model, poses, order: Sequence[int], images, tracks: list[Track],
             start, _ = viewset.triangulate(views, pixels)
             position, residuals = viewset.robust_refine(views, pixels, start, params.robust_px)
             if fit_joint:
-                joint = joint_point(viewset, raw, mean_references, views, position, params)
-                if joint is not None:
-                    position = joint
-                    residuals = np.linalg.norm(
-                        viewset.project(position[None], views)[:, 0] - pixels, axis=1)
+                position, residuals = joint_refit(viewset, raw, mean_references, views,
+                                                  pixels, position, residuals, params)
         rms = float(np.sqrt(np.nanmean(residuals ** 2)))
         flaws.append(Flaw(0, position, [order[k] for k in views], pixels,
                           np.array(boxes).reshape(-1, 4), rms,

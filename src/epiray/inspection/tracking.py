@@ -473,14 +473,24 @@ def _reference_position(views: ViewSet, track: Track, raw_images: Sequence[np.nd
                                     references=[mean_references[k] for k in track.views])
     track.position, track.residuals = views.robust_refine(track.views, track.pixels,
                                                           track.position, params.robust_px)
-    if not params.joint_point:
-        return
-    position = joint_point(views, raw_images, mean_references, track.views, track.position,
-                           params)
-    if position is not None:
-        track.position = position
-        track.residuals = np.linalg.norm(
-            views.project(position[None], track.views)[:, 0] - track.pixels, axis=1)
+    if params.joint_point:
+        track.position, track.residuals = joint_refit(
+            views, raw_images, mean_references, track.views, track.pixels, track.position,
+            track.residuals, params)
+
+
+def joint_refit(views: ViewSet, raw_images: Sequence[np.ndarray],
+                mean_references: Sequence[np.ndarray | None], view_indices: np.ndarray,
+                pixels: np.ndarray, position: np.ndarray, residuals: np.ndarray,
+                params: InspectionParameters) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`joint_point` from a flaw's per-view point, and the residuals of its per-view
+    centres ``pixels`` (V, 2) against it (V,), px; the per-view ``position`` and
+    ``residuals`` unchanged where the joint fit is refused."""
+    joint = joint_point(views, raw_images, mean_references, view_indices, position, params)
+    if joint is None:
+        return position, residuals
+    return joint, np.linalg.norm(views.project(joint[None], view_indices)[:, 0] - pixels,
+                                 axis=1)
 
 
 def joint_point(views: ViewSet, raw_images: Sequence[np.ndarray],

@@ -247,11 +247,9 @@ def _seeds(text: str) -> list[int]:
     return out
 
 
-def _truth(path: Path) -> tuple[np.ndarray, list[int]]:
-    """The true flaws of a series' flaws.json: centres (F, 3) mm, and frames each is in."""
-    from epiray.io.flaws import read_flaws
-
-    records = read_flaws(path)
+def _truth(records) -> tuple[np.ndarray, list[int]]:
+    """The true flaws of a series' flaws.json records: centres (F, 3) mm, and how many
+    frames each is in."""
     return (np.array([r["position_mm"] for r in records]).reshape(-1, 3),
             [len(r.get("frames", ())) for r in records])
 
@@ -283,9 +281,9 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -
                     superimpose_flaws(series, out, n_flaws=FLAWS_PER_SERIES, seed=seed,
                                       size_mm=SUPERIMPOSED_SIZE_MM)
                 sup = load_gdxray(out)
-                truth, views = _truth(out / "flaws.json")
-                snr = _superimposed_detectability(sup, read_flaws(out / "flaws.json"),
-                                                  original)
+                records = read_flaws(out / "flaws.json")
+                truth, views = _truth(records)
+                snr = _superimposed_detectability(sup, records, original)
                 for name, params in (("", None), (", symmetry 5", SYMMETRIC)):
                     result, _, _ = inspect_series(sup, params)
                     _row(f"superimposed seed {seed}{name}", sup, result, truth,
@@ -300,8 +298,9 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -
                                         size_mm=SIMULATED_SIZE_MM)
             sim = load_gdxray(out)
             result, _, _ = inspect_series(sim)
-            truth, views = _truth(out / "flaws.json")
-            snr = _simulated_detectability(sim, read_flaws(out / "flaws.json"), seed)
+            records = read_flaws(out / "flaws.json")
+            truth, views = _truth(records)
+            snr = _simulated_detectability(sim, records, seed)
             _row(f"simulated seed {seed}", sim, result, truth, total=total, truth_views=views,
                  truth_snr=snr)
         _summary("simulated", total)

@@ -144,6 +144,16 @@ def fit_radius(sigma: float, largest: int) -> int:
     return int(np.clip(np.ceil(2.5 * sigma), FIT_RADIUS_PX, largest))
 
 
+def window_slices(shape: tuple[int, int], gx: int, gy: int, radius: int
+                  ) -> tuple[slice, slice] | None:
+    """Row and column slices of the ``2 radius + 1`` square window centred on pixel
+    ``(gx, gy)`` of an image of ``shape`` (H, W); None unless it lies wholly inside."""
+    h, w = shape
+    if not (radius <= gx < w - radius and radius <= gy < h - radius):
+        return None
+    return slice(gy - radius, gy + radius + 1), slice(gx - radius, gx + radius + 1)
+
+
 def window_offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
     """Pixel offsets ``u`` (x), ``v`` (y) from the centre of a ``2 radius + 1`` square
     window, row by row, each (N,)."""
@@ -258,10 +268,9 @@ def fit_blob_centres(images: Sequence[np.ndarray], pixels, sigma: float = 2.0,
     u, v = window_offsets(radius)
     windows, refs, items = [], [], []
     for i, (image, (gx, gy)) in enumerate(zip(images, corner, strict=True)):
-        h, w = image.shape
-        if not (radius <= gx < w - radius and radius <= gy < h - radius):
+        window = window_slices(image.shape, gx, gy, radius)
+        if window is None:
             continue
-        window = (slice(gy - radius, gy + radius + 1), slice(gx - radius, gx + radius + 1))
         if references is not None:
             if references[i] is None:
                 continue

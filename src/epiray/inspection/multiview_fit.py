@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .features import background_columns, window_offsets
+from .features import background_columns, window_offsets, window_slices
 from .views import ViewSet
 
 MIN_VIEWS = 3  # a 3-D point from fewer windows is not worth a fit
@@ -92,11 +92,10 @@ def _windows(views: ViewSet, images: Sequence[np.ndarray],
     for k, x in zip(view_ids, projected, strict=True):
         if not np.isfinite(x).all():
             continue
-        h, w = images[k].shape
         gx, gy = int(round(x[0])), int(round(x[1]))
-        if not (radius <= gx < w - radius and radius <= gy < h - radius):
+        window = window_slices(images[k].shape, gx, gy, radius)
+        if window is None:
             continue
-        window = (slice(gy - radius, gy + radius + 1), slice(gx - radius, gx + radius + 1))
         ref, covered = None, np.ones(u.size, bool)
         if references is not None:
             if references[k] is None:

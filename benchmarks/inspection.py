@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from epiray.inspection import evaluate_boxes, inspect_series
+from epiray.inspection.concurrency import available_cores, thread_map
 from epiray.inspection.evaluation import FLAW_DISTANCE_MM
 from epiray.inspection.parameters import InspectionParameters
 from epiray.io import load_gdxray
@@ -324,23 +325,29 @@ def main() -> None:
             path = _synthetic_series(Path(tmp) / "S0001")
         series = load_gdxray(path)
         n = len(series.frames)
+        cores = available_cores()
         read = best_time(lambda: [series.image(f) for f in series.frames], REPEATS)
+        read_threads = best_time(lambda: thread_map(series.image, series.frames), REPEATS)
         times, (result, _, _) = run_timed(lambda: inspect_series(series), REPEATS)
         total = float(times.min())
+        one = best_time(lambda: inspect_series(series, threads=1), REPEATS)
         w, h = series.image_size
-        print(f"series {series.name}: {n} frames of {w} x {h}")
-        print(f"read + decode only : {read:6.3f} s  ({n / read:6.1f} frames/s)")
+        print(f"series {series.name}: {n} frames of {w} x {h}, {cores} cores")
+        print(f"read + decode only : {read:6.3f} s  ({n / read:6.1f} frames/s) in a loop, "
+              f"{read_threads:.3f} s on {cores} threads")
         print(f"inspection (total) : {total:6.3f} s  ({n / total:6.1f} frames/s), "
-              f"{total / read:.1f} x reading")
+              f"{total / read:.1f} x the reading loop")
+        print(f"on one thread      : {one:6.3f} s  ({one / total:.2f} x the time on {cores})")
         print("stages (last run)  : " + ", ".join(f"{k} {v:.3f} s"
                                                  for k, v in result.timings.items()))
         print(f"target             : < 1.5 s for 36 frames, >= 25 frames/s -> "
               f"{'met' if total < 1.5 * n / 36 else 'NOT met'}")
         sym_times, (sym, _, _) = run_timed(lambda: inspect_series(series, SYMMETRIC), 3)
         sym_total = float(sym_times.min())
+        sym_one = best_time(lambda: inspect_series(series, SYMMETRIC, threads=1), 3)
         print(f"with symmetry 5    : {sym_total:6.3f} s  ({n / sym_total:6.1f} frames/s), "
-              f"{sym_total / read:.1f} x reading; stages "
-              + ", ".join(f"{k} {v:.3f} s" for k, v in sym.timings.items()))
+              f"{sym_total / read:.1f} x the reading loop, {sym_one:.3f} s on one thread; "
+              "stages " + ", ".join(f"{k} {v:.3f} s" for k, v in sym.timings.items()))
         if series.has_ground_truth:
             truth = {f: series.ground_truth(f) for f in series.frames}
             s = evaluate_boxes(result.detections, truth)

@@ -124,3 +124,17 @@ def test_without_symmetry_there_is_no_reference(wheel_views):
     model, poses, images, _, _ = wheel_views
     assert _difference(model, poses[:3], images[:3], order=1, max_offset_deg=3.0,
                        plane_z_mm=-15.0)[2] == [None, None, None]
+
+
+def test_references_on_threads_equal_those_of_one_thread(wheel_views):
+    # Each thread has its own optical-flow object (OpenCV's keeps buffers between calls).
+    model, poses, images, _, _ = wheel_views
+    one = _difference(model, poses, images, max_offset_deg=3.0, plane_z_mm=-15.0,
+                      threads=1)[2]
+    two = _difference(model, poses, images, max_offset_deg=3.0, plane_z_mm=-15.0,
+                      threads=2)[2]
+    assert sum(r is not None for r in one) == 4
+    for a, b in zip(one, two, strict=True):
+        assert a.copies == b.copies
+        np.testing.assert_array_equal(a.difference, b.difference)
+        np.testing.assert_array_equal(a.mean_log_image, b.mean_log_image)

@@ -114,6 +114,18 @@ def test_frames_option_and_bad_volume(series_dir, tmp_path, capsys):
     assert code != 0 and "box" in stderr
 
 
+def test_threads_option(series_dir, tmp_path, capsys):
+    one, two = tmp_path / "one.json", tmp_path / "two.json"
+    for out, n in ((one, "1"), (two, "2")):
+        code, _, stderr = run_cli(["inspect", series_dir, "-o", out, "--threads", n], capsys)
+        assert code == 0, stderr
+    assert read_results(one)["flaws"] == read_results(two)["flaws"]
+    code, _, stderr = run_cli(["inspect", series_dir, "-o", tmp_path / "x.json",
+                               "--threads", "0"], capsys)
+    assert code == 2 and "--threads" in stderr and "Traceback" not in stderr
+    assert not (tmp_path / "x.json").exists()
+
+
 def test_results_round_trip_and_errors(tmp_path):
     doc = {"flaws": [{"id": 1, "position_mm": [1, 2, 3], "frames": [1, 2]}],
            "detections": [{"frame": 1, "box": [0, 0, 5, 5], "flaw": 1},

@@ -85,6 +85,9 @@ def inspect_command(
         "(5-spoke wheel: 5): each view is compared with the views turned by a whole step, "
         "and repeating tracks are structures; default: the series' casting_volume.json, "
         "else none."),
+    threads: int | None = typer.Option(
+        None, "--threads", min=1, help="Threads for reading and the per-frame stages; "
+        "default: one per available core (the result does not depend on it)."),
 ):
     """Find the flaws of a casting in an X-ray sequence (multiple-view tracking)."""
     from ..inspection.series import inspect_series
@@ -98,7 +101,8 @@ def inspect_command(
 
     given = parse_volume(volume)
     result, skipped, source = inspect_series(
-        loaded, InspectionParameters(symmetry_order=symmetry), volume=given, frames=chosen)
+        loaded, InspectionParameters(symmetry_order=symmetry), volume=given, frames=chosen,
+        threads=threads)
     elapsed = time.perf_counter() - start
     for frame, reason in skipped:
         console.print(f"[yellow]warning:[/yellow] frame {frame} skipped: {reason}",

@@ -25,6 +25,7 @@ the dilation's seams along edges would pull them.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -34,9 +35,17 @@ import numpy as np
 
 from ..geometry.model import ProjectionModel
 from ..geometry.pose import Pose, rotation_z
+from .concurrency import thread_map
 
 _NONE = np.float32(-1e6)  # no copy here (far below any log image)
-_FLOW = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
+_FLOWS = threading.local()  # an OpenCV flow object keeps buffers: one per thread
+
+
+def _optical_flow(previous: np.ndarray, following: np.ndarray) -> np.ndarray:
+    """DIS optical flow (fast preset) from one 8-bit image to another, (H, W, 2) px."""
+    if not hasattr(_FLOWS, "dis"):
+        _FLOWS.dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
+    return _FLOWS.dis.calc(previous, following, None)
 
 
 @dataclass
@@ -163,7 +172,7 @@ def _flow_at(grey_half: np.ndarray, copy_half: np.ndarray, coarse: np.ndarray,
     half_map = _expand(coarse, grey_half.shape, grid_px / 2.0) * np.float32(0.5)
     warped = cv2.remap(copy_half, half_map[..., 0], half_map[..., 1], cv2.INTER_LINEAR,
                        borderMode=cv2.BORDER_REPLICATE)
-    flow = cv2.GaussianBlur(_FLOW.calc(grey_half, warped, None), (0, 0), smooth_px / 2.0)
+    flow = cv2.GaussianBlur(_optical_flow(grey_half, warped), (0, 0), smooth_px / 2.0)
     at = (pixels / 2.0).astype(np.float32).reshape(-1, 1, 2)
     sampled = 2.0 * cv2.remap(flow, at[..., 0], at[..., 1], cv2.INTER_LINEAR,
                               borderMode=cv2.BORDER_REPLICATE).reshape(-1, 2)
@@ -174,8 +183,8 @@ def _flow_at(grey_half: np.ndarray, copy_half: np.ndarray, coarse: np.ndarray,
 def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.ndarray],
                           poses: Sequence[Pose], model: ProjectionModel, order: int, *,
                           max_offset_deg: float, plane_z_mm: float, dilation_px: int = 1,
-                          align_px: float = 4.0, smooth_px: float = 12.0, grid_px: int = 16
-                          ) -> list[SymmetricBackground | None]:
+                          align_px: float = 4.0, smooth_px: float = 12.0, grid_px: int = 16,
+                          threads: int | None = None) -> list[SymmetricBackground | None]:
     """The flaw-free reference of every view from its symmetric copies in the sequence.
 
     Parameters
@@ -204,6 +213,9 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
         the correction follows the part and cannot move a copy's material onto a flaw.
     grid_px : int
         Spacing of the grid on which the map is computed exactly, px.
+    threads : int, optional
+        Threads over the views (:func:`~epiray.inspection.concurrency.thread_map`);
+        the result does not depend on it.
 
     Returns
     -------
@@ -227,11 +239,10 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
     grey = [cv2.pyrDown(cv2.convertScaleAbs(im, alpha=scale, beta=-low * scale))
             for im in log_images]
     pixels, grid_shape = _grid_pixels(shape, grid_px)
-    out: list[SymmetricBackground | None] = []
-    for v, copies in enumerate(copy_views(poses, order, max_offset_deg)):
+
+    def background_of(v: int, copies: list) -> SymmetricBackground | None:
         if not copies:
-            out.append(None)
-            continue
+            return None
         reference = np.full(shape, _NONE, np.float32)
         total, count = np.zeros(shape, np.float32), np.zeros(shape, np.float32)
         for c, step, _ in copies:
@@ -254,5 +265,7 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
         difference = np.where(valid, log_images[v] - reference,
                               np.float32(0.0)).astype(np.float32, copy=False)
         mean = np.divide(total, count, out=np.full(shape, np.nan, np.float32), where=count > 0)
-        out.append(SymmetricBackground(valid, copies, difference, mean))
-    return out
+        return SymmetricBackground(valid, copies, difference, mean)
+
+    copies_of = copy_views(poses, order, max_offset_deg)
+    return thread_map(background_of, range(len(copies_of)), copies_of, threads=threads)

@@ -7,6 +7,7 @@ centres (fancy indexing, no loop over regions).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import lru_cache
 
 import numpy as np
 
@@ -14,21 +15,19 @@ RADIUS_PX = 12  # half-side of the window the features look at
 _RING = (7, 11)  # radii of the neighbourhood ring, px
 
 
-def _geometry():
-    """Offsets, radii, ring indices and the ring-averaging matrix of the window (cached)."""
-    if not _GEOMETRY:
-        offsets = np.arange(-RADIUS_PX, RADIUS_PX + 1)
-        dy, dx = np.meshgrid(offsets, offsets, indexing="ij")
-        radius = np.hypot(dx, dy)
-        ring_index = np.minimum(np.rint(radius).astype(np.intp), RADIUS_PX).ravel()
-        counts = np.bincount(ring_index, minlength=RADIUS_PX + 1)[:RADIUS_PX]
-        onehot = np.zeros((ring_index.size, RADIUS_PX + 1), np.float32)
-        onehot[np.arange(ring_index.size), ring_index] = 1.0
-        _GEOMETRY.update(dx=dx, dy=dy, radius=radius, counts=counts, onehot=onehot)
-    return _GEOMETRY
-
-
-_GEOMETRY: dict = {}
+@lru_cache(maxsize=1)
+def _geometry() -> dict:
+    """Offsets, radii, ring indices and the ring-averaging matrix of the window (computed
+    once; a cache rather than a module dict filled on first use, which another thread could
+    read half-filled)."""
+    offsets = np.arange(-RADIUS_PX, RADIUS_PX + 1)
+    dy, dx = np.meshgrid(offsets, offsets, indexing="ij")
+    radius = np.hypot(dx, dy)
+    ring_index = np.minimum(np.rint(radius).astype(np.intp), RADIUS_PX).ravel()
+    counts = np.bincount(ring_index, minlength=RADIUS_PX + 1)[:RADIUS_PX]
+    onehot = np.zeros((ring_index.size, RADIUS_PX + 1), np.float32)
+    onehot[np.arange(ring_index.size), ring_index] = 1.0
+    return {"dx": dx, "dy": dy, "radius": radius, "counts": counts, "onehot": onehot}
 
 
 def _windows(image: np.ndarray, centres: np.ndarray, half: int) -> np.ndarray:

@@ -11,6 +11,7 @@ import numpy as np
 from ..geometry.model import ProjectionModel
 from ..geometry.pose import Pose
 from .background import SymmetricBackground, symmetric_backgrounds
+from .concurrency import thread_map
 from .features import boxes_around, region_features
 from .matching import match_pairs, rotation_angles
 from .parameters import InspectionParameters
@@ -97,7 +98,8 @@ class InspectionResult:
 
 def view_references(log_images: Sequence[np.ndarray], masks: Sequence[np.ndarray],
                     poses: Sequence[Pose], model: ProjectionModel,
-                    params: InspectionParameters) -> list[SymmetricBackground | None] | None:
+                    params: InspectionParameters, *, threads: int | None = None
+                    ) -> list[SymmetricBackground | None] | None:
     """Each view's flaw-free reference from its symmetric copies, as the parameters ask.
 
     Parameters
@@ -110,6 +112,8 @@ def view_references(log_images: Sequence[np.ndarray], masks: Sequence[np.ndarray
     params : InspectionParameters
         ``symmetry_order`` and ``copy_offset_deg`` (no references unless both are set) and
         the ``background_*`` parameters.
+    threads : int, optional
+        Threads over the views (:func:`~epiray.inspection.concurrency.thread_map`).
 
     Returns
     -------
@@ -123,7 +127,8 @@ def view_references(log_images: Sequence[np.ndarray], masks: Sequence[np.ndarray
     return symmetric_backgrounds(
         log_images, masks, poses, model, params.symmetry_order,
         max_offset_deg=params.copy_offset_deg, plane_z_mm=params.background_plane_z_mm,
-        dilation_px=params.background_dilation_px, align_px=params.background_align_px)
+        dilation_px=params.background_dilation_px, align_px=params.background_align_px,
+        threads=threads)
 
 
 def single_view_boxes(image: np.ndarray, frame: FrameEvidence,
@@ -144,8 +149,8 @@ def single_view_boxes(image: np.ndarray, frame: FrameEvidence,
 
 
 def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose],
-                     model: ProjectionModel, volume, params: InspectionParameters | None = None
-                     ) -> InspectionResult:
+                     model: ProjectionModel, volume, params: InspectionParameters | None = None,
+                     *, threads: int | None = None) -> InspectionResult:
     """Find the flaws of a casting in an X-ray sequence.
 
     Parameters
@@ -160,6 +165,9 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
         The casting in casting coordinates: flaws must lie inside, and epipolar curves are
         cut to it.
     params : InspectionParameters, optional
+    threads : int, optional
+        Threads for the per-frame stages (references, potential flaws); default one per
+        available core, 1 for none. The result does not depend on it.
 
     Returns
     -------
@@ -191,19 +199,26 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     pose_list = [poses[f] for f in order]
-    logs = [log_grey(images[f]) for f in order]
-    masks = [casting_mask(images[f], params) for f in order]
-    backgrounds = view_references(logs, masks, pose_list, model, params)
+    frame_images = [images[f] for f in order]
+    prepared = thread_map(lambda image: (log_grey(image), casting_mask(image, params)),
+                          frame_images, threads=threads)
+    logs, masks = [log for log, _ in prepared], [mask for _, mask in prepared]
+    backgrounds = view_references(logs, masks, pose_list, model, params, threads=threads)
     if backgrounds is None:
         backgrounds = [None] * len(order)
     else:
         timings["references"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-    evidence = [analyse_frame(images[f], params, bg, log_image=log, mask=mask)
-                for f, bg, log, mask in zip(order, backgrounds, logs, masks, strict=True)]
-    single, single_features = {}, {}
-    for f, ev in zip(order, evidence, strict=True):
-        single[f], single_features[f] = single_view_boxes(images[f], ev, params)
+
+    def potential_flaws(image, background, log, mask):
+        frame = analyse_frame(image, params, background, log_image=log, mask=mask)
+        return (frame, *single_view_boxes(image, frame, params))
+
+    analysed = thread_map(potential_flaws, frame_images, backgrounds, logs, masks,
+                          threads=threads)
+    evidence = [frame for frame, _, _ in analysed]
+    single = {f: boxes for f, (_, boxes, _) in zip(order, analysed, strict=True)}
+    single_features = {f: feats for f, (_, _, feats) in zip(order, analysed, strict=True)}
     timings["potential_flaws"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..geometry.volume import Box, Cylinder
 from ..io.gdxray import GDXraySeries, load_gdxray
+from .concurrency import thread_map
 from .parameters import C0001_VOLUME, InspectionParameters, volume_from_dict
 from .pipeline import InspectionResult, inspect_sequence
 
@@ -50,20 +51,37 @@ def series_volume(series: GDXraySeries) -> tuple[Box | Cylinder, str]:
     return GENERIC_VOLUME, "generic cylinder (no casting_volume.json)"
 
 
-def read_frames(series: GDXraySeries, frames=None) -> tuple[dict, list]:
+def read_frames(series: GDXraySeries, frames=None, *, threads: int | None = None
+                ) -> tuple[dict, list]:
     """Read a series' images, skipping those that cannot be read or differ in size.
+
+    Parameters
+    ----------
+    series : GDXraySeries
+    frames : list of int, optional
+        Default: all of the series' frames.
+    threads : int, optional
+        Threads reading and decoding (:func:`~epiray.inspection.concurrency.thread_map`).
 
     Returns
     -------
     images : dict frame -> ndarray
     skipped : list of (frame, reason)
     """
-    images, skipped = {}, []
-    for frame in series.frames if frames is None else frames:
+    def read(frame):
         try:
-            images[frame] = series.image(frame)
+            return series.image(frame), None
         except (OSError, KeyError) as error:
-            skipped.append((frame, str(error)))
+            return None, str(error)
+
+    wanted = list(series.frames if frames is None else frames)
+    images, skipped = {}, []
+    for frame, (image, error) in zip(wanted, thread_map(read, wanted, threads=threads),
+                                     strict=True):
+        if error is None:
+            images[frame] = image
+        else:
+            skipped.append((frame, error))
     if images:
         shapes = [im.shape for im in images.values()]
         values, counts = np.unique(np.array(shapes), axis=0, return_counts=True)
@@ -93,7 +111,8 @@ def part_symmetry(series: GDXraySeries) -> int:
 
 
 def inspect_series(series, params: InspectionParameters | None = None, *, volume=None,
-                   frames=None) -> tuple[InspectionResult, list, str]:
+                   frames=None, threads: int | None = None
+                   ) -> tuple[InspectionResult, list, str]:
     """Inspect a series folder (or loaded series).
 
     Parameters
@@ -104,6 +123,9 @@ def inspect_series(series, params: InspectionParameters | None = None, *, volume
         Default: :func:`series_volume`.
     frames : list of int, optional
         A subset of frames (default: all).
+    threads : int, optional
+        Threads for reading and the per-frame stages (default: one per available core; 1
+        for none). The result does not depend on it.
 
     Returns
     -------
@@ -121,7 +143,7 @@ def inspect_series(series, params: InspectionParameters | None = None, *, volume
     source = "given"
     if volume is None:
         volume, source = series_volume(series)
-    images, skipped = read_frames(series, frames)
+    images, skipped = read_frames(series, frames, threads=threads)
     if len(images) < 2:
         reasons = "; ".join(r for _, r in skipped[:3])
         raise ValueError(f"{series.path}: fewer than two readable frames of one size "
@@ -130,6 +152,6 @@ def inspect_series(series, params: InspectionParameters | None = None, *, volume
     params = params or InspectionParameters()
     if params.symmetry_order == 0 and part_symmetry(series) > 1:
         params = replace(params, symmetry_order=part_symmetry(series))
-    result = inspect_sequence(images, poses, series.model, volume, params)
+    result = inspect_sequence(images, poses, series.model, volume, params, threads=threads)
     result.messages.extend(f"frame {f} skipped: {r}" for f, r in skipped)
     return result, skipped, source

@@ -2,17 +2,21 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import cv2
 import numpy as np
 import pytest
 
 from epiray.geometry import HyperbolicModel
-from epiray.geometry.pose import Pose
+from epiray.geometry.pose import Pose, rotation_z
 from epiray.inspection.background import copy_views, symmetric_backgrounds
 from epiray.inspection.parameters import InspectionParameters
 from epiray.inspection.potential import analyse_frame, casting_mask, log_grey
+from epiray.inspection.structures import contrast_beside_copies
+from epiray.inspection.views import ViewSet
 from epiray.simulation import Detector, Wheel, render, rotation_poses
-from epiray.simulation.flaws import FlawedPhantom
+from epiray.simulation.flaws import FlawedPhantom, Void
 from epiray.simulation.placement import Flaw, random_flaws
 
 
@@ -138,3 +142,34 @@ def test_references_on_threads_equal_those_of_one_thread(wheel_views):
         assert a.copies == b.copies
         np.testing.assert_array_equal(a.difference, b.difference)
         np.testing.assert_array_equal(a.mean_log_image, b.mean_log_image)
+
+
+def test_a_real_flaw_at_another_flaws_symmetric_place_keeps_its_contrast(wheel_views):
+    # The second (and larger) flaw lies where copy view 1 (one step away) shows the first:
+    # the reference of view 0 (the brightest copy) holds the first flaw right on the
+    # second, as for a ghost, and leaves little of it in the difference. Against the other
+    # copy, free of the first flaw, the second keeps its whole contrast; at the same place
+    # without the second flaw there is nothing to keep.
+    model, poses, _, _, _ = wheel_views
+    detector, wheel = Detector(), Wheel()
+    pore = random_flaws(wheel, 1, np.random.default_rng(12), model=model, poses=poses[1:2],
+                        detector=detector, size_mm=(4.0, 5.0), shrinkage_fraction=0.0)
+    first = pore[0].voids[0]
+    second = rotation_z(2.0 * np.pi / 5.0) @ first.centre  # copy 1 (step -1) shows S_-1 p
+    views = ViewSet(model, poses[:3])
+    track = SimpleNamespace(views=np.array([0]), position=second,
+                            pixels=views.project(second[None], [0])[:, 0])
+    ratios = []
+    for voids in ([first, Void(second, 1.5 * first.size_mm)], [first]):
+        part = FlawedPhantom(wheel, voids)
+        images = [render(model, part, p, detector=detector, seed=k)
+                  for k, p in enumerate(poses[:3])]
+        logs, _, refs = _difference(model, poses[:3], images, max_offset_deg=0.5,
+                                    plane_z_mm=-15.0, align_px=0.0)
+        assert [c[:2] for c in refs[0].copies] == [(1, -1), (2, -2)]
+        ratios.append(contrast_beside_copies(views, track, logs, refs, first.centre[None], 5,
+                                             16.0))
+    # Measured: 25.5 with the second flaw (its contrast against the free copy over the
+    # little the difference keeps); without it no positive contrast at all (NaN).
+    assert ratios[0] > 5.0
+    assert np.isnan(ratios[1])

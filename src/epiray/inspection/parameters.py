@@ -12,8 +12,9 @@ and C0001 with superimposed flaws (seeds 0-9), checked on eight more seeds of ea
 measured on 50-53, generated before them and not looked at until then, and the two
 conditions of a ghost (see ``ghost_px``) likewise on 60-63; ``joint_point`` was written on
 the failures of seeds 0-13, 20-23, 30-33 and 40-43, checked on 50-53 and 60-63 and
-measured on 70-73, generated after it was written (see ``benchmarks/inspection.py`` and the
-notes of issue 5).
+measured on 70-73, generated after it was written; ``ghost_min_contrast_ratio`` was set on
+the ghost candidates of all of those and measured on 80-85 (see ``benchmarks/inspection.py``
+and the notes of issue 5).
 """
 
 from __future__ import annotations
@@ -184,6 +185,13 @@ class InspectionParameters:
         evidence), is its ghost: the copy view's flaw, dark in the difference, can leave a
         bright strip beside it (a flaw's radius plus a margin). Only tracks that stay flaws
         after their final centres leave ghosts.
+    ghost_min_contrast_ratio : float
+        Unless it keeps at least this fraction of its contrast against the copy views in
+        which no stronger flaw lies at its place
+        (:func:`~epiray.inspection.structures.contrast_beside_copies`): then it is a real
+        flaw at another's symmetric place. Measured on the 11 ghost candidates of 75
+        synthetic series: the 3 ghosts -0.32 to 0.50, the 8 real flaws 0.80 to 2.9 (one a
+        flaw of C0001 itself); the threshold lies between.
     weak_score : float
         With references from copy views, a track scoring from this up to ``min_score`` is a
         flaw too when its detections look like one blob: a flaw seen in only five to nine
@@ -247,6 +255,7 @@ class InspectionParameters:
     background_sigmas_px: tuple = (1.5, 2.5, 4.0, 6.0, 9.0)
     background_local_clip: float = 3.0
     ghost_px: float = 16.0
+    ghost_min_contrast_ratio: float = 0.65
     weak_score: float = 5.5
     weak_max_elongation: float = 1.5
     weak_min_contrast: float = 0.01

@@ -243,7 +243,7 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
     tracks = track_flaws(views, evidence, hyp, scores, angles, volume, params, fit_images,
                          with_references=with_reference,
                          raw_images=[images[f] for f in order],
-                         mean_references=references)
+                         mean_references=references, backgrounds=backgrounds)
     timings["tracking"] = time.perf_counter() - t0
 
     flaws, detections, owner = _collect(model, pose_list, order, images, tracks, evidence,

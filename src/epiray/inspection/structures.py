@@ -13,6 +13,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Sequence
 
+import cv2
 import numpy as np
 
 from .potential import FrameEvidence
@@ -103,3 +104,94 @@ def ghost_of(views: ViewSet, track, stronger: Sequence, order: int, radius_px: f
             if np.nanmin(median) < radius_px:
                 return index
     return None
+
+
+_DISC_PX, _RING_PX = 4.0, (7.0, 11.0)  # the contrast of a blob: disc mean - ring median
+_HALF = int(_RING_PX[1]) + 1
+
+
+def _disc_contrast(windows: np.ndarray) -> np.ndarray:
+    """Mean over the central disc minus median over the ring, of windows (K, 2h+1, 2h+1)."""
+    o = np.arange(-_HALF, _HALF + 1)
+    r = np.hypot(*np.meshgrid(o, o, indexing="ij"))
+    flat = windows.reshape(len(windows), -1)
+    ring = ((r >= _RING_PX[0]) & (r <= _RING_PX[1])).ravel()
+    return flat[:, (r <= _DISC_PX).ravel()].mean(axis=1) - np.median(flat[:, ring], axis=1)
+
+
+def _window(image: np.ndarray, pixel: np.ndarray) -> np.ndarray:
+    side = 2 * _HALF + 1
+    return cv2.getRectSubPix(np.ascontiguousarray(image, np.float32), (side, side),
+                             (float(pixel[0]), float(pixel[1])))
+
+
+def contrast_beside_copies(views: ViewSet, track, log_images: Sequence[np.ndarray],
+                           backgrounds: Sequence, stronger_points: np.ndarray, order: int,
+                           radius_px: float) -> float:
+    """How much of a track's contrast remains against the copies free of stronger flaws.
+
+    A ghost (:func:`ghost_of`) is made by the one copy view whose flaw lies at the track's
+    place; against the view's other copies there is nothing there. A real flaw that merely
+    lies at another flaw's symmetric place is there against every copy. For each of the
+    track's views with a reference, the copies in which no ``stronger_points`` projects
+    within ``radius_px`` of the track's symmetric place are compared one by one: the
+    contrast (mean of a 4 px disc minus the median of the 7-11 px ring) of the view's log
+    image minus the copy's, each cut out at its own place. The result is its median over
+    those views divided by the track's median contrast in the same views' differences to
+    their references (:attr:`~epiray.inspection.background.SymmetricBackground.difference`).
+    Measured on the 11 ghost candidates of 75 synthetic series: ghosts -0.32 to 0.50, real
+    flaws 0.80 to 2.9 (above 1 where the stronger flaw's copy took most of the track's
+    contrast out of the difference).
+
+    Parameters
+    ----------
+    views : ViewSet
+    track : Track
+        With ``views``, ``pixels`` (V, 2) and ``position`` (3,), mm.
+    log_images : sequence of ndarray (H, W)
+        :func:`~epiray.inspection.potential.log_grey` of every view.
+    backgrounds : sequence of SymmetricBackground or None
+        Every view's reference (its ``copies`` and ``difference``).
+    stronger_points : ndarray, (M, 3)
+        The stronger flaws, mm.
+    order : int
+        The part's symmetry order.
+    radius_px : float
+        How near a stronger flaw's image must come to the track's place in a copy to make
+        that copy unusable, px.
+
+    Returns
+    -------
+    float
+        NaN when no view has a usable copy or the track has no positive contrast.
+    """
+    stronger_points = np.asarray(stronger_points, dtype=np.float64).reshape(-1, 3)
+    against, own = [], []
+    for k, pixel in zip(track.views, track.pixels, strict=True):
+        background = backgrounds[k]
+        if background is None or not background.copies:
+            continue
+        copies = np.array([c for c, _, _ in background.copies])
+        steps = np.array([s for _, s, _ in background.copies], dtype=np.float64)
+        angle = 2.0 * np.pi * steps / order
+        c, s = np.cos(angle), np.sin(angle)
+        x, y, z = track.position
+        # R_c S_k = R_v: the copy view c shows the track's place at S_k p (S_k about z).
+        symmetric = np.stack([c * x - s * y, s * x + c * y, np.full_like(c, z)], axis=1)
+        place = views.project(symmetric, copies)[np.arange(len(copies)), np.arange(len(copies))]
+        ok = np.isfinite(place).all(axis=1)
+        if len(stronger_points):
+            others = views.project(stronger_points, copies)  # (C, M, 2)
+            with np.errstate(invalid="ignore"):
+                near = np.linalg.norm(others - place[:, None], axis=2) < radius_px
+            ok &= ~near.any(axis=1)
+        if not ok.any():
+            continue
+        here = _window(log_images[k], pixel)
+        differences = np.stack([here - _window(log_images[j], p)
+                                for j, p in zip(copies[ok], place[ok], strict=True)])
+        against.append(float(_disc_contrast(differences).mean()))
+        own.append(float(_disc_contrast(_window(background.difference, pixel)[None])[0]))
+    if not own or np.median(own) <= 0:
+        return float("nan")
+    return float(np.median(against) / np.median(own))

@@ -48,8 +48,8 @@ from .features import (
 from .matching import Hypotheses
 from .multiview_fit import blob_scale, fit_blob_point
 from .parameters import InspectionParameters
-from .potential import FrameEvidence
-from .structures import copy_evidence_ratio, ghost_of
+from .potential import FrameEvidence, log_grey
+from .structures import contrast_beside_copies, copy_evidence_ratio, ghost_of
 from .views import ViewSet
 
 
@@ -357,7 +357,8 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
                 params: InspectionParameters, images: Sequence[np.ndarray] | None = None,
                 with_references: bool = False,
                 raw_images: Sequence[np.ndarray] | None = None,
-                mean_references: Sequence[np.ndarray | None] | None = None) -> list[Track]:
+                mean_references: Sequence[np.ndarray | None] | None = None,
+                backgrounds: Sequence | None = None) -> list[Track]:
     """Greedy refinement of the hypotheses, strongest first, with duplicate suppression.
 
     Accepted tracks get final sub-pixel centres (a Gaussian-on-a-plane fit to the image when
@@ -373,7 +374,10 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
     ``params.reference_centres``, an accepted track's centres are then fitted again on the
     raw images against those references and its point triangulated from them, then (with
     ``params.joint_point``) fitted to all its views' windows at once; what decided its
-    acceptance is left as it was.
+    acceptance is left as it was. With ``raw_images`` and ``backgrounds`` (every view's
+    :class:`~epiray.inspection.background.SymmetricBackground` or None), a track at a
+    stronger flaw's symmetric place that keeps its contrast against the copies free of that
+    flaw (:func:`~epiray.inspection.structures.contrast_beside_copies`) is no ghost.
 
     Returns
     -------
@@ -433,22 +437,34 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
                 _reference_position(views, track, raw_images, mean_references, sigma, window,
                                     params)
     if with_references and params.symmetry_order > 1:
-        _reject_ghosts(views, tracks, params)
+        _reject_ghosts(views, tracks, params, raw_images, backgrounds)
     return tracks
 
 
-def _reject_ghosts(views: ViewSet, tracks: Sequence[Track],
-                   params: InspectionParameters) -> None:
+def _reject_ghosts(views: ViewSet, tracks: Sequence[Track], params: InspectionParameters,
+                   raw_images: Sequence[np.ndarray] | None = None,
+                   backgrounds: Sequence | None = None) -> None:
     """Reject the accepted tracks that are a stronger flaw's ghost in the references.
 
     Taken strongest first, after the final centres and their tests: only a track that is a
     flaw in the end leaves a ghost (a real flaw beside the symmetric copy of a track that
     then fails its final test is no ghost of anything), and its final point is the better
-    one to rotate.
+    one to rotate. With the raw images and the references, a track that keeps at least
+    ``ghost_min_contrast_ratio`` of its contrast against the copies free of stronger flaws
+    is a real flaw at another's symmetric place, and is kept.
     """
     kept: list[Track] = []
+    logs: list[np.ndarray] = []  # computed only if a track is suspected
     for track in sorted((t for t in tracks if t.accepted), key=lambda t: -t.score):
-        if ghost_of(views, track, kept, params.symmetry_order, params.ghost_px) is None:
+        ghost = ghost_of(views, track, kept, params.symmetry_order, params.ghost_px) is not None
+        if ghost and raw_images is not None and backgrounds is not None:
+            logs = logs or [log_grey(image) for image in raw_images]
+            ratio = contrast_beside_copies(views, track, logs, backgrounds,
+                                           np.array([t.position for t in kept]),
+                                           params.symmetry_order, params.ghost_px)
+            track.features["contrast_beside_copies"] = ratio
+            ghost = not ratio >= params.ghost_min_contrast_ratio  # NaN: no copy to judge by
+        if not ghost:
             kept.append(track)
         else:
             track.accepted = False

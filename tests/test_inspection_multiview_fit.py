@@ -98,11 +98,11 @@ def test_a_dark_blob_is_no_blob():
 
 
 def test_the_pipelines_joint_point_chooses_the_scale_and_refuses_a_slide():
-    """``tracking.joint_point``, which the pipeline calls for tracks and merged flaws: the
+    """``verification.joint_point``, which the pipeline calls for tracks and merged flaws: the
     scale from the parameters' candidates, then the point; None when the fit would move the
     projections further than ``joint_max_move_px``."""
     from epiray.inspection.parameters import InspectionParameters
-    from epiray.inspection.tracking import joint_point
+    from epiray.inspection.verification import joint_point
 
     views = _views()
     ids = np.arange(len(views))

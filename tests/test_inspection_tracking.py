@@ -14,14 +14,12 @@ from epiray.inspection.parameters import InspectionParameters
 from epiray.inspection.potential import LOG_UNITS
 from epiray.inspection.tracking import (
     Track,
-    _final_point,
-    _reject_ghosts,
     _search_peaks,
-    _weak_track_test,
     completeness,
     merge_tracks,
     view_weights,
 )
+from epiray.inspection.verification import _final_point, _reject_ghosts, _weak_track_test
 from epiray.inspection.views import ViewSet
 from inspection_synth import TRUE_POINTS, synthetic_poses, synthetic_sequence
 

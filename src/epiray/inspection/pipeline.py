@@ -16,7 +16,8 @@ from .features import boxes_around, region_features
 from .matching import match_pairs, rotation_angles
 from .parameters import InspectionParameters
 from .potential import LOG_UNITS, FrameEvidence, analyse_frame, casting_mask, log_grey
-from .tracking import Track, joint_refit, merge_tracks, score_hypotheses, track_flaws
+from .tracking import Track, merge_tracks, score_hypotheses, track_flaws
+from .verification import joint_refit
 from .views import ViewSet
 
 

@@ -16,16 +16,9 @@ strongest first and refined into tracks:
    ``max_rms_px``, and a 3-D point inside the casting volume;
 4. suppress every weaker hypothesis whose trajectory follows the track's within
    ``duplicate_px``;
-5. with a known symmetry, reject structures (their rotated copies show evidence too); fit
-   the final sub-pixel centres and reject a track whose centres then fit no point
-   (``max_final_rms_px``; against references ``max_final_median_px``, dropping the views
-   whose fit failed). Against references, a track scoring from ``weak_score`` up to
-   ``min_score`` (a flaw seen in only five to nine views, at an end of the sequence) is kept
-   when its detections look like one round blob brighter than its ring. An accepted
-   track's centres are fitted again on the raw images against the mean references, and its
-   point fitted to all its views' windows at once (:mod:`epiray.inspection.multiview_fit`).
-   Last, against references, a track is dropped as the ghost of a stronger and brighter flaw
-   that is still accepted then.
+5. verify the accepted tracks in 3-D (:mod:`epiray.inspection.verification`): structures of
+   a symmetric part, final sub-pixel centres and their point, the weak-track test, the fit
+   on the raw images, ghosts.
 
 The cost is (hypotheses) x (window views): linear in the number of frames.
 """
@@ -38,18 +31,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .features import (
-    FIT_RADIUS_PX,
-    fit_blob_centres,
-    fit_radius,
-    region_features,
-    scale_space_centre,
-)
 from .matching import Hypotheses
-from .multiview_fit import blob_scale, fit_blob_point
 from .parameters import InspectionParameters
-from .potential import FrameEvidence, log_grey
-from .structures import contrast_beside_copies, copy_evidence_ratio, ghost_of
+from .potential import FrameEvidence
+from .verification import verify_tracks
 from .views import ViewSet
 
 
@@ -148,8 +133,8 @@ def _search_peaks(frames: Sequence[FrameEvidence], centres: np.ndarray, radius: 
     -------
     pixels : ndarray, (V, 2)
         The peak (the centroid of the response over the 3x3 around the maximum: steady on
-        the broad, noisy peaks of real flaws; see _precise_centre for the final estimate);
-        NaN where nothing positive lies within ``radius``.
+        the broad, noisy peaks of real flaws; the final estimate is
+        ``verification._precise_centre``); NaN where nothing positive lies within ``radius``.
     evidence : ndarray, (V,)
         Its evidence; NaN where no peak.
     """
@@ -193,23 +178,6 @@ def _search_peaks(frames: Sequence[FrameEvidence], centres: np.ndarray, radius: 
     pixels[hit] = centroid[hit]
     evidence[hit] = [frames[k].evidence(peak[k]) for k in np.nonzero(hit)[0]]
     return pixels, evidence
-
-
-def _precise_centre(frame: FrameEvidence, pixel: np.ndarray) -> np.ndarray:
-    """Centroid of the response above half its maximum over the 5x5 around ``pixel``:
-    unbiased for a symmetric blob on a sloping background (the 3x3 centroid is pulled
-    towards the slope), used for the final 3-D position."""
-    h, w = frame.shape
-    gx, gy = int(round(pixel[0])), int(round(pixel[1]))
-    ys, xs = slice(max(gy - 2, 0), min(gy + 3, h)), slice(max(gx - 2, 0), min(gx + 3, w))
-    window = frame.response[ys, xs]
-    if window.size == 0:
-        return np.asarray(pixel, dtype=np.float64)
-    weight = np.clip(window - 0.5 * window.max(), 0.0, None)
-    if weight.sum() <= 0:
-        return np.asarray(pixel, dtype=np.float64)
-    wy, wx = np.mgrid[ys, xs]
-    return np.array([(wx * weight).sum(), (wy * weight).sum()]) / weight.sum()
 
 
 def _look(views: ViewSet, frames, position, window, radius, params):
@@ -399,220 +367,10 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
         if len(track.views) >= 2 and alive.size:
             near = trajectory_distance(views, track, hypotheses.points[alive])
             alive = alive[near > params.duplicate_px]
-    if params.symmetry_order > 1:  # regular structures of a symmetric part
-        for track in tracks:
-            if track.accepted:
-                ratio = copy_evidence_ratio(views, frames, track, params.symmetry_order,
-                                            params.evidence_floor)
-                if ratio >= params.symmetry_ratio:
-                    track.accepted = False
-                    track.reason = (f"repeats every {360 / params.symmetry_order:.0f} deg "
-                                    f"(copy evidence {ratio:.0%}): a structure of the part")
-    centre_sigmas = (params.background_sigmas_px if with_references
-                     else params.centre_sigmas_px)
-    for track in tracks:  # final sub-pixel centres and non-linear triangulation
-        if track.accepted:
-            track.pixels = np.array([_precise_centre(frames[k], x)
-                                     for k, x in zip(track.views, track.pixels, strict=True)])
-            sigma, window = params.fit_sigma_px, FIT_RADIUS_PX
-            if images is not None and centre_sigmas:
-                # The flaw's own scale (the strongest blob over scales near the detection,
-                # median over the track) sets the Gaussian fitted for the final centre: a
-                # small fixed one on a large flaw is pulled by the background's gradient.
-                found = [scale_space_centre(images[k], x, centre_sigmas,
-                                            params.centre_search_px)
-                         for k, x in zip(track.views, track.pixels, strict=True)]
-                sigma = max(params.fit_sigma_px, float(np.median([f[1] for f in found])))
-                window = fit_radius(sigma, 20)
-                track.pixels = fit_blob_centres([images[k] for k in track.views],
-                                                [f[0] for f in found], sigma, window)
-            elif images is not None:
-                track.pixels = fit_blob_centres([images[k] for k in track.views],
-                                                track.pixels, sigma, window)
-            _final_point(views, track, params, with_references)
-            if track.accepted and track.score < params.min_score:
-                _weak_track_test(track, images, params)
-            if (track.accepted and params.reference_centres and raw_images is not None
-                    and mean_references is not None):
-                _reference_position(views, track, raw_images, mean_references, sigma, window,
-                                    params)
-    if with_references and params.symmetry_order > 1:
-        _reject_ghosts(views, tracks, params, raw_images, backgrounds)
+    verify_tracks(views, frames, tracks, params, images, with_references=with_references,
+                  raw_images=raw_images, mean_references=mean_references,
+                  backgrounds=backgrounds)
     return tracks
-
-
-def _reject_ghosts(views: ViewSet, tracks: Sequence[Track], params: InspectionParameters,
-                   raw_images: Sequence[np.ndarray] | None = None,
-                   backgrounds: Sequence | None = None) -> None:
-    """Reject the accepted tracks that are a stronger flaw's ghost in the references.
-
-    Taken strongest first, after the final centres and their tests: only a track that is a
-    flaw in the end leaves a ghost (a real flaw beside the symmetric copy of a track that
-    then fails its final test is no ghost of anything), and its final point is the better
-    one to rotate. With the raw images and the references, a track that keeps at least
-    ``ghost_min_contrast_ratio`` of its contrast against the copies free of stronger flaws
-    is a real flaw at another's symmetric place, and is kept.
-    """
-    kept: list[Track] = []
-    logs: list[np.ndarray] = []  # computed only if a track is suspected
-    for track in sorted((t for t in tracks if t.accepted), key=lambda t: -t.score):
-        ghost = ghost_of(views, track, kept, params.symmetry_order, params.ghost_px) is not None
-        if ghost and raw_images is not None and backgrounds is not None:
-            logs = logs or [log_grey(image) for image in raw_images]
-            ratio = contrast_beside_copies(views, track, logs, backgrounds,
-                                           np.array([t.position for t in kept]),
-                                           params.symmetry_order, params.ghost_px)
-            track.features["contrast_beside_copies"] = ratio
-            ghost = not ratio >= params.ghost_min_contrast_ratio  # NaN: no copy to judge by
-        if not ghost:
-            kept.append(track)
-        else:
-            track.accepted = False
-            track.reason = "a stronger flaw's symmetric copy (its ghost in the references)"
-
-
-def _reference_position(views: ViewSet, track: Track, raw_images: Sequence[np.ndarray],
-                        mean_references: Sequence[np.ndarray | None], sigma: float,
-                        window: int, params: InspectionParameters) -> None:
-    """Fit an accepted track's centres on the raw images against the mean references, then
-    (``params.joint_point``) its point to all those views' windows at once.
-
-    The positive part of the difference to the dilated reference clips the part of a flaw
-    that lies over a seam along an edge; measured on simulated wheels, that moved centres
-    1-4 px away from the edge and the 3-D point by up to 2.7 mm. Views without a reference
-    keep their centre. On a faint flaw each per-view centre is still off by a pixel or two,
-    which is millimetres of depth; the joint fit (:mod:`epiray.inspection.multiview_fit`)
-    explains every window with one point and one blob scale, chosen over all views.
-    """
-    track.pixels = fit_blob_centres([raw_images[k] for k in track.views], track.pixels,
-                                    sigma, window,
-                                    references=[mean_references[k] for k in track.views])
-    track.position, track.residuals = views.robust_refine(track.views, track.pixels,
-                                                          track.position, params.robust_px)
-    if params.joint_point:
-        track.position, track.residuals = joint_refit(
-            views, raw_images, mean_references, track.views, track.pixels, track.position,
-            track.residuals, params)
-
-
-def joint_refit(views: ViewSet, raw_images: Sequence[np.ndarray],
-                mean_references: Sequence[np.ndarray | None], view_indices: np.ndarray,
-                pixels: np.ndarray, position: np.ndarray, residuals: np.ndarray,
-                params: InspectionParameters) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`joint_point` from a flaw's per-view point, and the residuals of its per-view
-    centres ``pixels`` (V, 2) against it (V,), px; the per-view ``position`` and
-    ``residuals`` unchanged where the joint fit is refused."""
-    joint = joint_point(views, raw_images, mean_references, view_indices, position, params)
-    if joint is None:
-        return position, residuals
-    return joint, np.linalg.norm(views.project(joint[None], view_indices)[:, 0] - pixels,
-                                 axis=1)
-
-
-def joint_point(views: ViewSet, raw_images: Sequence[np.ndarray],
-                mean_references: Sequence[np.ndarray | None], view_indices: np.ndarray,
-                start: np.ndarray, params: InspectionParameters) -> np.ndarray | None:
-    """A flaw's 3-D point fitted to the windows of all its views at once.
-
-    The blob's scale is chosen first, from ``params.background_sigmas_px`` (but at least
-    ``params.fit_sigma_px``), by the likelihood ratio summed over the views
-    (:func:`~epiray.inspection.multiview_fit.blob_scale`); then the point is fitted
-    (:func:`~epiray.inspection.multiview_fit.fit_blob_point`).
-
-    Parameters
-    ----------
-    views : ViewSet
-    raw_images : sequence of ndarray (H, W)
-        The images, aligned with ``views``.
-    mean_references : sequence of ndarray (H, W) or None
-        Per view the mean log image of its aligned copies (None: a plane background only).
-    view_indices : ndarray of int, (V,)
-        The views the flaw is detected in.
-    start : ndarray, (3,)
-        The point triangulated from the per-view centres, casting coordinates, mm.
-    params : InspectionParameters
-
-    Returns
-    -------
-    ndarray (3,) or None
-        The fitted point, mm; None when there are too few usable windows or the fit moved
-        the projections further than ``params.joint_max_move_px`` (median over the views):
-        then it has slid onto something else and the per-view point stands.
-    """
-    sigmas = sorted({max(float(s), params.fit_sigma_px) for s in params.background_sigmas_px})
-    common = int(np.ceil(3.0 * sigmas[-1]))  # every candidate's blob fits in these windows
-    scale = blob_scale(views, raw_images, mean_references, view_indices, start, sigmas,
-                       common)
-    if scale is None:
-        return None
-    fit = fit_blob_point(views, raw_images, mean_references, view_indices, start, scale,
-                         fit_radius(scale, common))
-    if fit is None or fit.moved_px > params.joint_max_move_px:
-        return None
-    return fit.position
-
-
-def _weak_track_test(track: Track, images: Sequence[np.ndarray] | None,
-                     params: InspectionParameters) -> None:
-    """Accept a track scoring under ``min_score`` only if its detections look like one blob.
-
-    Its regions in the difference images (``images``) must be round (median elongation at
-    most ``weak_max_elongation``) and brighter than their ring (median relative contrast at
-    least ``weak_min_contrast``): a short track of a flaw at an end of the sequence is, what
-    the references leave of the part's edges is not.
-    """
-    if images is None:
-        track.accepted = False
-        track.reason = f"score {track.score:.1f} (< {params.min_score})"
-        return
-    regions = [region_features(images[k], x[None]) for k, x in
-               zip(track.views, track.pixels, strict=True)]
-    elongation = float(np.median([r["elongation"][0] for r in regions]))
-    contrast = float(np.median([r["relative_contrast"][0] for r in regions]))
-    track.features.update(elongation=elongation, relative_contrast=contrast)
-    if elongation > params.weak_max_elongation or contrast < params.weak_min_contrast:
-        track.accepted = False
-        track.reason = (f"score {track.score:.1f} (< {params.min_score}) and not one blob: "
-                        f"elongation {elongation:.2f}, contrast {contrast:.3f}")
-
-
-def _final_point(views: ViewSet, track: Track, params: InspectionParameters,
-                 with_references: bool) -> None:
-    """Triangulate a track from its final centres and decide whether they fit one point.
-
-    On the raw images the RMS residual decides (``max_final_rms_px``). On differences to
-    flaw-free references the centres of a real blob fit one 3-D point but in the odd view
-    where the fit was pulled away (by a neighbouring flaw, or a seam); those of a
-    coincidence fit none. So there the median residual decides
-    (``max_final_median_px``), and views off by more than ``outlier_px`` are then dropped
-    as failed fits and the point refined without them.
-    """
-    start, _ = views.triangulate(track.views, track.pixels)
-    track.position, track.residuals = views.robust_refine(track.views, track.pixels, start,
-                                                          params.robust_px)
-    if not with_references:
-        if track.rms_px > params.max_final_rms_px:
-            track.accepted = False
-            track.reason = (f"residual {track.rms_px:.2f} px after the final centres "
-                            f"(> {params.max_final_rms_px})")
-        return
-    median = float(np.median(np.abs(track.residuals)))
-    if median > params.max_final_median_px:
-        track.accepted = False
-        track.reason = (f"median residual {median:.2f} px after the final centres "
-                        f"(> {params.max_final_median_px})")
-        return
-    keep = np.abs(track.residuals) <= params.outlier_px
-    if keep.all():
-        return
-    if keep.sum() < params.min_views:
-        track.accepted = False
-        track.reason = f"{keep.sum()} views fit the final point (< {params.min_views})"
-        return
-    track.views, track.pixels = track.views[keep], track.pixels[keep]
-    track.evidence = track.evidence[keep]
-    track.position, track.residuals = views.robust_refine(track.views, track.pixels,
-                                                          track.position, params.robust_px)
 
 
 def merge_tracks(tracks: Sequence[Track], merge_px: float) -> list[list[int]]:

@@ -174,10 +174,11 @@ def contrast_beside_copies(views: ViewSet, track, log_images: Sequence[np.ndarra
         copies = np.array([c for c, _, _ in background.copies])
         steps = np.array([s for _, s, _ in background.copies], dtype=np.float64)
         angle = 2.0 * np.pi * steps / order
-        c, s = np.cos(angle), np.sin(angle)
+        cos, sin = np.cos(angle), np.sin(angle)
         x, y, z = track.position
         # R_c S_k = R_v: the copy view c shows the track's place at S_k p (S_k about z).
-        symmetric = np.stack([c * x - s * y, s * x + c * y, np.full_like(c, z)], axis=1)
+        symmetric = np.stack([cos * x - sin * y, sin * x + cos * y, np.full_like(cos, z)],
+                             axis=1)
         place = views.project(symmetric, copies)[np.arange(len(copies)), np.arange(len(copies))]
         ok = np.isfinite(place).all(axis=1)
         if len(stronger_points):

@@ -236,15 +236,14 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
     # Centres are fitted to the positive part of the difference to the flaw-free reference
     # where there is one: no edge of the part pulls them there, nor the dark seams that a
     # copy's residual misalignment leaves (exp: the fit works on the log of what it gets).
-    fit_images = [images[f] if bg is None
-                  else np.exp(np.maximum(bg.difference, 0.0) / LOG_UNITS)
-                  for f, bg in zip(order, backgrounds, strict=True)]
+    fit_images = [image if bg is None else np.exp(np.maximum(bg.difference, 0.0) / LOG_UNITS)
+                  for image, bg in zip(frame_images, backgrounds, strict=True)]
     with_reference = any(bg is not None for bg in backgrounds)
     references = [None if bg is None else bg.mean_log_image for bg in backgrounds]
     tracks = track_flaws(views, evidence, hyp, scores, angles, volume, params, fit_images,
                          with_references=with_reference,
-                         raw_images=[images[f] for f in order],
-                         mean_references=references, backgrounds=backgrounds)
+                         raw_images=frame_images, mean_references=references,
+                         log_images=logs, backgrounds=backgrounds)
     timings["tracking"] = time.perf_counter() - t0
 
     flaws, detections, owner = _collect(model, pose_list, order, images, tracks, evidence,

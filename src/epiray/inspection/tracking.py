@@ -326,6 +326,7 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
                 with_references: bool = False,
                 raw_images: Sequence[np.ndarray] | None = None,
                 mean_references: Sequence[np.ndarray | None] | None = None,
+                log_images: Sequence[np.ndarray] | None = None,
                 backgrounds: Sequence | None = None) -> list[Track]:
     """Greedy refinement of the hypotheses, strongest first, with duplicate suppression.
 
@@ -342,7 +343,8 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
     ``params.reference_centres``, an accepted track's centres are then fitted again on the
     raw images against those references and its point triangulated from them, then (with
     ``params.joint_point``) fitted to all its views' windows at once; what decided its
-    acceptance is left as it was. With ``raw_images`` and ``backgrounds`` (every view's
+    acceptance is left as it was. With ``log_images`` (every view's
+    :func:`~epiray.inspection.potential.log_grey`) and ``backgrounds`` (every view's
     :class:`~epiray.inspection.background.SymmetricBackground` or None), a track at a
     stronger flaw's symmetric place that keeps its contrast against the copies free of that
     flaw (:func:`~epiray.inspection.structures.contrast_beside_copies`) is no ghost.
@@ -369,7 +371,7 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
             alive = alive[near > params.duplicate_px]
     verify_tracks(views, frames, tracks, params, images, with_references=with_references,
                   raw_images=raw_images, mean_references=mean_references,
-                  backgrounds=backgrounds)
+                  log_images=log_images, backgrounds=backgrounds)
     return tracks
 
 

@@ -34,7 +34,7 @@ from .features import (
 )
 from .multiview_fit import blob_scale, fit_blob_point
 from .parameters import InspectionParameters
-from .potential import FrameEvidence, log_grey
+from .potential import FrameEvidence
 from .structures import contrast_beside_copies, copy_evidence_ratio, ghost_of
 from .views import ViewSet
 
@@ -47,6 +47,7 @@ def verify_tracks(views: ViewSet, frames: Sequence[FrameEvidence], tracks: Seque
                   with_references: bool = False,
                   raw_images: Sequence[np.ndarray] | None = None,
                   mean_references: Sequence[np.ndarray | None] | None = None,
+                  log_images: Sequence[np.ndarray] | None = None,
                   backgrounds: Sequence | None = None) -> None:
     """Verify the accepted tracks in place (steps 1-5 of this module); rejected ones get
     ``accepted = False`` and their ``reason``.
@@ -67,8 +68,10 @@ def verify_tracks(views: ViewSet, frames: Sequence[FrameEvidence], tracks: Seque
     raw_images, mean_references : sequence of ndarray, optional
         The images as read, and per view the mean log image of its aligned copies (or
         None), for the fit on the raw images (``params.reference_centres``).
-    backgrounds : sequence of SymmetricBackground or None, optional
-        Every view's reference, for the ghost test's copies.
+    log_images, backgrounds : optional
+        Every view's :func:`~epiray.inspection.potential.log_grey` and its
+        :class:`~epiray.inspection.background.SymmetricBackground` (or None), for the ghost
+        test's copies.
     """
     if params.symmetry_order > 1:  # regular structures of a symmetric part
         for track in tracks:
@@ -108,7 +111,7 @@ def verify_tracks(views: ViewSet, frames: Sequence[FrameEvidence], tracks: Seque
                 _reference_position(views, track, raw_images, mean_references, sigma, window,
                                     params)
     if with_references and params.symmetry_order > 1:
-        _reject_ghosts(views, tracks, params, raw_images, backgrounds)
+        _reject_ghosts(views, tracks, params, log_images, backgrounds)
 
 
 def _precise_centre(frame: FrameEvidence, pixel: np.ndarray) -> np.ndarray:
@@ -129,24 +132,22 @@ def _precise_centre(frame: FrameEvidence, pixel: np.ndarray) -> np.ndarray:
 
 
 def _reject_ghosts(views: ViewSet, tracks: Sequence[Track], params: InspectionParameters,
-                   raw_images: Sequence[np.ndarray] | None = None,
+                   log_images: Sequence[np.ndarray] | None = None,
                    backgrounds: Sequence | None = None) -> None:
     """Reject the accepted tracks that are a stronger flaw's ghost in the references.
 
     Taken strongest first, after the final centres and their tests: only a track that is a
     flaw in the end leaves a ghost (a real flaw beside the symmetric copy of a track that
     then fails its final test is no ghost of anything), and its final point is the better
-    one to rotate. With the raw images and the references, a track that keeps at least
+    one to rotate. With the log images and the references, a track that keeps at least
     ``ghost_min_contrast_ratio`` of its contrast against the copies free of stronger flaws
     is a real flaw at another's symmetric place, and is kept.
     """
     kept: list[Track] = []
-    logs: list[np.ndarray] = []  # computed only if a track is suspected
     for track in sorted((t for t in tracks if t.accepted), key=lambda t: -t.score):
         ghost = ghost_of(views, track, kept, params.symmetry_order, params.ghost_px) is not None
-        if ghost and raw_images is not None and backgrounds is not None:
-            logs = logs or [log_grey(image) for image in raw_images]
-            ratio = contrast_beside_copies(views, track, logs, backgrounds,
+        if ghost and log_images is not None and backgrounds is not None:
+            ratio = contrast_beside_copies(views, track, log_images, backgrounds,
                                            np.array([t.position for t in kept]),
                                            params.symmetry_order, params.ghost_px)
             track.features["contrast_beside_copies"] = ratio

@@ -157,13 +157,10 @@ def _reference_differences(series) -> dict:
     """Per frame of a series: its log image, the casting mask and the difference to the
     flaw-free reference from its symmetric copies (None where a frame has none), as the
     inspection with the symmetry declared computes them."""
-    from epiray.inspection.pipeline import view_references
-    from epiray.inspection.potential import casting_mask, log_grey
+    from epiray.inspection.pipeline import prepare_frames
 
     images = [series.image(f) for f in series.frames]
-    logs = [log_grey(image) for image in images]
-    masks = [casting_mask(image, SYMMETRIC) for image in images]
-    references = view_references(logs, masks, series.poses(), series.model, SYMMETRIC)
+    logs, masks, references = prepare_frames(images, series.poses(), series.model, SYMMETRIC)
     return {f: (log, mask, None if ref is None else ref.difference)
             for f, log, mask, ref in zip(series.frames, logs, masks, references, strict=True)}
 

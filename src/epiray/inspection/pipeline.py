@@ -132,6 +132,39 @@ def view_references(log_images: Sequence[np.ndarray], masks: Sequence[np.ndarray
         threads=threads)
 
 
+def prepare_frames(images: Sequence[np.ndarray], poses: Sequence[Pose], model: ProjectionModel,
+                   params: InspectionParameters, *, threads: int | None = None
+                   ) -> tuple[list[np.ndarray], list[np.ndarray], list[SymmetricBackground | None]]:
+    """The first stage of the inspection: each frame's log image, casting mask and reference.
+
+    Parameters
+    ----------
+    images : sequence of ndarray (H, W)
+        The frames, in sequence order.
+    poses : sequence of Pose
+        Their manipulator poses.
+    model : ProjectionModel
+    params : InspectionParameters
+    threads : int, optional
+        Threads over the frames (:func:`~epiray.inspection.concurrency.thread_map`).
+
+    Returns
+    -------
+    logs : list of ndarray, float32 (H, W)
+        :func:`~epiray.inspection.potential.log_grey` of each frame.
+    masks : list of ndarray of bool (H, W)
+        :func:`~epiray.inspection.potential.casting_mask` of each frame.
+    backgrounds : list of SymmetricBackground or None
+        Each frame's flaw-free reference (:func:`view_references`); all None when the
+        parameters ask for none.
+    """
+    prepared = thread_map(lambda image: (log_grey(image), casting_mask(image, params)),
+                          images, threads=threads)
+    logs, masks = [log for log, _ in prepared], [mask for _, mask in prepared]
+    backgrounds = view_references(logs, masks, poses, model, params, threads=threads)
+    return logs, masks, [None] * len(logs) if backgrounds is None else backgrounds
+
+
 def single_view_boxes(image: np.ndarray, frame: FrameEvidence,
                       params: InspectionParameters) -> tuple[np.ndarray, dict]:
     """Boxes and features of the potential flaws of one frame.
@@ -201,13 +234,9 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
     t0 = time.perf_counter()
     pose_list = [poses[f] for f in order]
     frame_images = [images[f] for f in order]
-    prepared = thread_map(lambda image: (log_grey(image), casting_mask(image, params)),
-                          frame_images, threads=threads)
-    logs, masks = [log for log, _ in prepared], [mask for _, mask in prepared]
-    backgrounds = view_references(logs, masks, pose_list, model, params, threads=threads)
-    if backgrounds is None:
-        backgrounds = [None] * len(order)
-    else:
+    logs, masks, backgrounds = prepare_frames(frame_images, pose_list, model, params,
+                                              threads=threads)
+    if any(bg is not None for bg in backgrounds):
         timings["references"] = time.perf_counter() - t0
         t0 = time.perf_counter()
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -110,13 +111,21 @@ _DISC_PX, _RING_PX = 4.0, (7.0, 11.0)  # the contrast of a blob: disc mean - rin
 _HALF = int(_RING_PX[1]) + 1
 
 
+@lru_cache(maxsize=1)
+def _disc_and_ring() -> tuple[np.ndarray, np.ndarray]:
+    """Flat masks of the central disc and the ring of a (2h+1, 2h+1) window (read-only)."""
+    o = np.arange(-_HALF, _HALF + 1)
+    r = np.hypot(*np.meshgrid(o, o, indexing="ij")).ravel()
+    disc, ring = r <= _DISC_PX, (r >= _RING_PX[0]) & (r <= _RING_PX[1])
+    disc.flags.writeable = ring.flags.writeable = False
+    return disc, ring
+
+
 def _disc_contrast(windows: np.ndarray) -> np.ndarray:
     """Mean over the central disc minus median over the ring, of windows (K, 2h+1, 2h+1)."""
-    o = np.arange(-_HALF, _HALF + 1)
-    r = np.hypot(*np.meshgrid(o, o, indexing="ij"))
+    disc, ring = _disc_and_ring()
     flat = windows.reshape(len(windows), -1)
-    ring = ((r >= _RING_PX[0]) & (r <= _RING_PX[1])).ravel()
-    return flat[:, (r <= _DISC_PX).ravel()].mean(axis=1) - np.median(flat[:, ring], axis=1)
+    return flat[:, disc].mean(axis=1) - np.median(flat[:, ring], axis=1)
 
 
 def _window(image: np.ndarray, pixel: np.ndarray) -> np.ndarray:

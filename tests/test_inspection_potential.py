@@ -11,7 +11,14 @@ from epiray.inspection.features import (
     region_features,
 )
 from epiray.inspection.parameters import InspectionParameters
-from epiray.inspection.potential import LOG_UNITS, analyse_frame, blob_response, casting_mask
+from epiray.inspection.potential import (
+    LOG_UNITS,
+    MAX_EVIDENCE,
+    analyse_frame,
+    blob_response,
+    casting_mask,
+    evidence_levels,
+)
 from inspection_synth import blob
 
 
@@ -68,6 +75,25 @@ def test_evidence_is_calibrated_on_noise():
     assert 0.08 < np.mean(e >= 1.0) < 0.12
     # off the image: no evidence
     assert (frame.sample(np.array([[-5.0, 3.0], [np.nan, 1.0], [1e4, 1.0]])) == 0).all()
+
+
+def test_evidence_tail_is_extrapolated_so_strong_flaws_do_not_rank_among_themselves():
+    # Responses of a difference image: an exponential body (noise, residues) and 0.3 % of
+    # pixels far beyond it (several strong flaws, each a few hundred pixels).
+    rng = np.random.default_rng(5)
+    body = rng.exponential(1.0, 99700)
+    samples = np.concatenate([body, rng.uniform(20.0, 30.0, 300)]).astype(np.float32)
+    tails = np.linspace(0.0, MAX_EVIDENCE, 81)
+    ranks, fitted = evidence_levels(samples), evidence_levels(samples, extrapolate=True)
+    # Ranked among themselves a response of 20 is one in 330 (evidence 2.5); the tail of
+    # the body puts it at about 1e-9, beyond the cap.
+    assert abs(np.interp(20.0, ranks, tails) - np.log10(1 / 0.003)) < 0.05
+    assert np.interp(20.0, fitted, tails) == MAX_EVIDENCE
+    # Up to one in a hundred nothing changes, and on the body alone (an exponential tail)
+    # the extrapolation agrees with the ranks: ln(1000) is evidence 3.
+    np.testing.assert_array_equal(fitted[:41], ranks[:41])
+    plain = evidence_levels(body.astype(np.float32), extrapolate=True)
+    assert abs(np.interp(np.log(1000.0), plain, tails) - 3.0) < 0.1
 
 
 def test_region_features_of_an_analytic_blob():

@@ -254,13 +254,15 @@ def test_a_faint_flaw_entering_the_field_late_is_kept_only_as_a_weak_track():
 
     params = InspectionParameters()
     weak = track_of(params, with_references=True)
-    assert params.weak_score <= weak.score < params.min_score and len(weak.views) == 5
+    assert params.weak_score <= weak.score < params.background_min_score
+    assert len(weak.views) == 5
     assert weak.accepted and np.linalg.norm(weak.position - point[0]) < 1.0
     assert weak.features["elongation"] < 1.3
     # On raw images (no references) the score alone decides, and so does it with the tier off.
     raw = track_of(params, with_references=False)
     assert not raw.accepted and raw.reason.startswith("score")
-    off = track_of(InspectionParameters(weak_score=params.min_score), with_references=True)
+    off = track_of(InspectionParameters(weak_score=params.background_min_score),
+                   with_references=True)
     assert not off.accepted and off.reason.startswith("score")
 
 

@@ -13,8 +13,10 @@ measured on 50-53, generated before them and not looked at until then, and the t
 conditions of a ghost (see ``ghost_px``) likewise on 60-63; ``joint_point`` was written on
 the failures of seeds 0-13, 20-23, 30-33 and 40-43, checked on 50-53 and 60-63 and
 measured on 70-73, generated after it was written; ``ghost_min_contrast_ratio`` was set on
-the ghost candidates of all of those and measured on 80-85 (see ``benchmarks/inspection.py``
-and the notes of issue 5).
+the ghost candidates of all of those and measured on 80-85; ``background_min_score`` and
+``weak_score`` (with the evidence tail extrapolated against references, see
+:mod:`epiray.inspection.potential`) were set on C0001 and all of those seeds and measured
+on 90-97, generated before (see ``benchmarks/inspection.py`` and the notes of issue 5).
 """
 
 from __future__ import annotations
@@ -80,8 +82,19 @@ class InspectionParameters:
     min_score : float
         Accumulated evidence (weighted sum of ``evidence - evidence_floor`` over the
         detected views) a track needs to be a flaw.
+    background_min_score : float
+        The same where the views have flaw-free references from copy views: there the
+        evidence beyond one in a hundred is extrapolated from the body of the frame's
+        distribution (see :mod:`epiray.inspection.potential`), so that a strong flaw is no
+        longer ranked against the other flaws, and every score runs higher. 14 (with
+        ``weak_score`` 7) keeps the C0001 frames with the symmetry declared at their
+        precision (odd frames: 0.907 -> 1.000, the others unchanged); on 87 synthetic
+        series 5 more flaws are found and none more false, on 16 generated before these
+        values were measured on them 1 more; every one of them is seen in five to nine
+        views.
     candidate_fraction : float
-        Hypotheses scoring at least this fraction of ``min_score`` are refined into tracks.
+        Hypotheses scoring at least this fraction of the score a track needs (``min_score``,
+        or ``background_min_score`` against references) are refined into tracks.
     min_completeness : float
         A flaw must be detected in at least this fraction of the views between its first and
         last detection in which it projects into the casting (gaps of missed detections are
@@ -193,13 +206,14 @@ class InspectionParameters:
         synthetic series: the 3 ghosts -0.32 to 0.50, the 8 real flaws 0.80 to 2.9 (one a
         flaw of C0001 itself); the threshold lies between.
     weak_score : float
-        With references from copy views, a track scoring from this up to ``min_score`` is a
-        flaw too when its detections look like one blob: a flaw seen in only five to nine
-        views (entering or leaving the field at an end of the sequence) cannot reach
-        ``min_score``, and what remains of the part in the difference (residual edges and
-        seams) is elongated or no brighter than its surroundings. ``min_score``: no such
-        tier. It is the floor of the hypotheses refined at all (``candidate_fraction`` x
-        ``min_score``): no lower score is ever looked at.
+        With references from copy views, a track scoring from this up to
+        ``background_min_score`` is a flaw too when its detections look like one blob: a
+        flaw seen in only five to nine views (entering or leaving the field at an end of the
+        sequence) cannot reach ``background_min_score``, and what remains of the part in the
+        difference (residual edges and seams) is elongated or no brighter than its
+        surroundings. ``background_min_score``: no such tier. It is the floor of the
+        hypotheses refined at all (``candidate_fraction`` x ``background_min_score``): no
+        lower score is ever looked at.
     weak_max_elongation : float
         Largest median elongation (:func:`~epiray.inspection.features.region_features`) of
         such a weak track's detections in the difference: flaws measure 1.1-1.4, residual
@@ -227,6 +241,7 @@ class InspectionParameters:
     evidence_floor: float = 1.5
     score_unit_deg: float = 5.0
     min_score: float = 11.0
+    background_min_score: float = 14.0
     candidate_fraction: float = 0.5
     min_completeness: float = 0.8
     completeness_margin_px: float = 6.0
@@ -256,7 +271,7 @@ class InspectionParameters:
     background_local_clip: float = 3.0
     ghost_px: float = 16.0
     ghost_min_contrast_ratio: float = 0.65
-    weak_score: float = 5.5
+    weak_score: float = 7.0
     weak_max_elongation: float = 1.5
     weak_min_contrast: float = 0.01
 
@@ -266,6 +281,11 @@ class InspectionParameters:
         (twice ``max_rms_px``): during refinement, and after the final centres against
         references."""
         return 2.0 * self.max_rms_px
+
+    def min_score_for(self, with_references: bool) -> float:
+        """The score a track needs: ``background_min_score`` against references from copy
+        views, else ``min_score``."""
+        return self.background_min_score if with_references else self.min_score
 
     def to_dict(self) -> dict:
         """The parameters as a plain dict (for results.json)."""

@@ -16,6 +16,15 @@ beam, so a small, faint, bright blob. The response is built to see blobs and not
    (tolerance-dilated) response is at least as high. Evidence is comparable between frames
    and series and is what the tracker accumulates (a random pixel has evidence 0.43 on
    average; 2 means a one-in-a-hundred response).
+
+Against flaw-free references (the difference to the part's symmetric copies) the part's
+structures are gone, and the top thousandth of the frame's responses is made of the flaws
+themselves: a frame holding ten flaws, a large one covering a few hundred pixels, would rank
+each flaw against the others, and a clear 5 mm pore reached evidence 2.6 at most. There the
+tail beyond one in a hundred is extrapolated from the body of the distribution (exponential
+in the response, fitted between one in ten and one in a hundred) wherever that gives more
+evidence than the ranks (``_TAIL_FIT``). On raw images the upper tail is the part's own
+edges and texture, which the ranks measure as they are.
 """
 
 from __future__ import annotations
@@ -33,6 +42,7 @@ HALF_RESOLUTION_SIGMA = 6.0  # px: scales from this one up are computed on a hal
 LOG_UNITS = 50.0  # log_grey units per e-fold of grey value
 _LOG_LUT = (LOG_UNITS * np.log1p(np.arange(256, dtype=np.float32))).astype(np.float32)
 _TAILS = np.linspace(0.0, MAX_EVIDENCE, 81)
+_TAIL_FIT = (1.0, 2.0)  # evidence between which the tail is fitted, against references
 
 
 def casting_mask(image: np.ndarray, params: InspectionParameters | None = None) -> np.ndarray:
@@ -184,6 +194,46 @@ class FrameEvidence:
         return out
 
 
+def evidence_levels(samples: np.ndarray, *, extrapolate: bool = False) -> np.ndarray:
+    """Response levels whose tail probability among ``samples`` is ``10 ** -t``, for the
+    evidence steps ``t`` (0 to ``MAX_EVIDENCE`` by 0.05), shape (81,) (or ``[inf]`` for
+    fewer than 100 samples).
+
+    Parameters
+    ----------
+    samples : ndarray, (N,)
+        The frame's (dilated) responses over the casting.
+    extrapolate : bool
+        Beyond ``_TAIL_FIT[1]``, take the exponential tail fitted between the two levels of
+        ``_TAIL_FIT`` where it lies below the empirical level (more evidence), as against
+        references, where the strongest responses are the flaws themselves.
+
+    Examples
+    --------
+    >>> x = np.random.default_rng(0).exponential(1.0, 100000)
+    >>> levels = evidence_levels(x)
+    >>> bool(abs(levels[40] - np.log(100.0)) < 0.1)  # P(x >= ln 100) = 1 %
+    True
+    >>> bool((evidence_levels(x, extrapolate=True) <= levels).all())
+    True
+    """
+    samples = np.asarray(samples).ravel()
+    if samples.size < 100:
+        return np.array([np.inf])
+    # The frame's own distribution, from a sorted subsample of about 40000 pixels.
+    samples = np.sort(samples[:: max(samples.size // 40000, 1)])
+    index = np.rint((1.0 - 10.0 ** -_TAILS[:-1]) * (samples.size - 1)).astype(np.intp)
+    levels = np.maximum.accumulate(np.append(samples[index], samples[-1] + 1e-6))
+    if extrapolate:
+        levels = levels.astype(np.float64)
+        low, high = np.searchsorted(_TAILS, _TAIL_FIT)
+        slope = (levels[high] - levels[low]) / (_TAILS[high] - _TAILS[low])
+        fitted = levels[high] + (_TAILS[high:] - _TAILS[high]) * slope
+        # Both non-decreasing and equal at ``high``: so is their minimum.
+        levels[high:] = np.minimum(levels[high:], fitted)
+    return levels
+
+
 def analyse_frame(image: np.ndarray, params: InspectionParameters | None = None,
                   background: SymmetricBackground | None = None, *,
                   log_image: np.ndarray | None = None, mask: np.ndarray | None = None
@@ -262,14 +312,7 @@ def analyse_frame(image: np.ndarray, params: InspectionParameters | None = None,
     response[~mask] = 0.0
     size = 2 * int(params.tolerance_px) + 1
     dilated = cv2.dilate(response, np.ones((size, size), np.uint8))
-    samples = dilated[mask]
-    if samples.size < 100:
-        levels = np.array([np.inf])
-    else:
-        # The frame's own distribution, from a sorted subsample of about 40000 pixels.
-        samples = np.sort(samples[:: max(samples.size // 40000, 1)])
-        index = np.rint((1.0 - 10.0 ** -_TAILS[:-1]) * (samples.size - 1)).astype(np.intp)
-        levels = np.maximum.accumulate(np.append(samples[index], samples[-1] + 1e-6))
+    levels = evidence_levels(dilated[mask], extrapolate=background is not None)
     peak_map = (response == cv2.dilate(response, np.ones((7, 7), np.uint8))) & mask
     peak_map &= response > 0
     ys, xs = np.nonzero(peak_map)

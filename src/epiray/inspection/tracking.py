@@ -354,10 +354,11 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
     list of Track
         Every refined track (accepted or not), in the order they were refined.
     """
-    alive = np.nonzero(scores >= params.candidate_fraction * params.min_score)[0]
+    needed = params.min_score_for(with_references)
+    alive = np.nonzero(scores >= params.candidate_fraction * needed)[0]
     alive = alive[np.argsort(-scores[alive], kind="stable")]
     # Against references, weak tracks are kept for the blob test after their final centres.
-    min_score = min(params.weak_score, params.min_score) if with_references else None
+    min_score = min(params.weak_score, needed) if with_references else None
     tracks: list[Track] = []
     while alive.size:
         best = alive[0]

@@ -20,7 +20,7 @@ beam, so a small, faint, bright blob. The response is built to see blobs and not
 Against flaw-free references (the difference to the part's symmetric copies) the part's
 structures are gone, and the top thousandth of the frame's responses is made of the flaws
 themselves: a frame holding ten flaws, a large one covering a few hundred pixels, would rank
-each flaw against the others, and a clear 5 mm pore reached evidence 2.6 at most. There the
+each flaw against the others, and a clear 4.7 mm pore reached evidence 2.6 at most. There the
 tail beyond one in a hundred is extrapolated from the body of the distribution (exponential
 in the response, fitted between one in ten and one in a hundred) wherever that gives more
 evidence than the ranks (``_TAIL_FIT``). On raw images the upper tail is the part's own

@@ -236,7 +236,8 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
     frame_images = [images[f] for f in order]
     logs, masks, backgrounds = prepare_frames(frame_images, pose_list, model, params,
                                               threads=threads)
-    if any(bg is not None for bg in backgrounds):
+    with_reference = any(bg is not None for bg in backgrounds)
+    if with_reference:
         timings["references"] = time.perf_counter() - t0
         t0 = time.perf_counter()
 
@@ -267,7 +268,6 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
     # copy's residual misalignment leaves (exp: the fit works on the log of what it gets).
     fit_images = [image if bg is None else np.exp(np.maximum(bg.difference, 0.0) / LOG_UNITS)
                   for image, bg in zip(frame_images, backgrounds, strict=True)]
-    with_reference = any(bg is not None for bg in backgrounds)
     references = [None if bg is None else bg.mean_log_image for bg in backgrounds]
     tracks = track_flaws(views, evidence, hyp, scores, angles, volume, params, fit_images,
                          with_references=with_reference,

@@ -21,15 +21,22 @@ from .potential import FrameEvidence
 from .views import ViewSet
 
 
-def symmetric_copies(point: np.ndarray, order: int, centre=(0.0, 0.0)) -> np.ndarray:
-    """The ``order - 1`` copies of a point rotated about the axis through ``centre`` along z.
+def symmetric_copies(point: np.ndarray, order: int, centre=(0.0, 0.0), steps=None
+                     ) -> np.ndarray:
+    """Copies of a point rotated about the axis through ``centre`` along z, (S, 3).
+
+    ``steps``: the symmetry steps ``k`` to rotate by, ``k 360 / order`` degrees each
+    (default ``1 .. order - 1``, all the other copies).
 
     Examples
     --------
     >>> np.round(symmetric_copies(np.array([10.0, 0.0, 5.0]), 4), 6).tolist()
     [[0.0, 10.0, 5.0], [-10.0, 0.0, 5.0], [-0.0, -10.0, 5.0]]
+    >>> np.round(symmetric_copies(np.array([10.0, 0.0, 5.0]), 4, steps=[-1]), 6).tolist()
+    [[0.0, -10.0, 5.0]]
     """
-    angles = 2.0 * np.pi * np.arange(1, int(order)) / int(order)
+    steps = np.arange(1, int(order)) if steps is None else np.asarray(steps, np.float64)
+    angles = 2.0 * np.pi * steps / int(order)
     c, s = np.cos(angles), np.sin(angles)
     dx, dy = point[0] - centre[0], point[1] - centre[1]
     return np.stack([centre[0] + c * dx - s * dy, centre[1] + s * dx + c * dy,
@@ -181,13 +188,9 @@ def contrast_beside_copies(views: ViewSet, track, log_images: Sequence[np.ndarra
         if background is None or not background.copies:
             continue
         copies = np.array([c for c, _, _ in background.copies])
-        steps = np.array([s for _, s, _ in background.copies], dtype=np.float64)
-        angle = 2.0 * np.pi * steps / order
-        cos, sin = np.cos(angle), np.sin(angle)
-        x, y, z = track.position
         # R_c S_k = R_v: the copy view c shows the track's place at S_k p (S_k about z).
-        symmetric = np.stack([cos * x - sin * y, sin * x + cos * y, np.full_like(cos, z)],
-                             axis=1)
+        symmetric = symmetric_copies(track.position, order,
+                                     steps=[s for _, s, _ in background.copies])
         place = views.project(symmetric, copies)[np.arange(len(copies)), np.arange(len(copies))]
         ok = np.isfinite(place).all(axis=1)
         if len(stronger_points):

@@ -49,9 +49,13 @@ def test_inspect_then_evaluate(series_dir, tmp_path, capsys):
     assert doc["mode"] == "tracked" and len(doc["flaws"]) == 3
     flaw = doc["flaws"][0]
     assert set(flaw) >= {"id", "position_mm", "frames", "reprojection_rms_px", "score",
-                         "position_sigma_mm"}
+                         "position_sigma_mm", "predicted_frames"}
     assert all(0 < s < 20 for s in flaw["position_sigma_mm"])
-    assert all(set(d) == {"frame", "box", "flaw"} for d in doc["detections"])
+    assert all(set(d) == {"frame", "box", "flaw", "predicted"} for d in doc["detections"])
+    # A predicted box is one of its flaw's predicted frames, never one it is detected in.
+    frames = {f["id"]: (set(f["frames"]), set(f["predicted_frames"])) for f in doc["flaws"]}
+    assert all(d["frame"] in frames[d["flaw"]][1] if d["predicted"]
+               else d["frame"] in frames[d["flaw"]][0] for d in doc["detections"])
     assert {d["flaw"] for d in doc["detections"]} == {1, 2, 3}
     assert "<img" in report.read_text()
     code, stdout, stderr = run_cli(["evaluate", out, series_dir], capsys)

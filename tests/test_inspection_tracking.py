@@ -99,18 +99,31 @@ def test_tracking_finds_the_flaws_and_drops_single_view_blobs(sequence, inspecte
     assert all(f.reprojection_rms_px < 0.5 for f in inspected.flaws)
 
 
-def test_gaps_of_missed_detections_are_tolerated():
-    # Frame 6 without the flaws' blobs (hidden, say): the tracks bridge the gap.
+def test_gaps_of_missed_detections_are_tolerated_and_predicted():
+    # Frame 6 without the flaws' blobs (hidden, say): the tracks bridge the gap, and the
+    # flaws get their predicted boxes there, at the projections of their points.
     images, poses, model, truth = synthetic_sequence(seed=4, false_blobs=0)
     blank, _, _, _ = synthetic_sequence(seed=5, false_blobs=0, points=np.zeros((0, 3)))
-    images[6], truth[6] = blank[6], np.zeros((0, 4))
+    images[6] = blank[6]
     r = inspect_sequence(images, poses, model, C0001_VOLUME)
     assert len(r.flaws) == len(TRUE_POINTS)
-    scores = evaluate_boxes(r.detections, truth)
-    # A lone sighting beyond the gap at the end of a short track is dropped (one box).
-    assert scores.recall >= 0.95 and scores.precision >= 0.9
     long = max(r.flaws, key=lambda f: len(f.frames))
-    assert {5, 7}.issubset(long.frames) and len(long.frames) == 11
+    assert {5, 7}.issubset(long.frames) and len(long.frames) == 11 and 6 not in long.frames
+    bridged = [f for f in r.flaws if f.predicted_frames]
+    assert len(bridged) == 2 and all(f.predicted_frames == [6] for f in bridged)
+    assert r.detection_predicted[6].all() and len(r.detections[6]) == 2
+    centres = (r.detections[6][:, :2] + r.detections[6][:, 2:]) / 2
+    true = model.project(TRUE_POINTS, poses[6])
+    assert np.linalg.norm(centres[:, None] - true[None], axis=2).min(axis=1).max() < 0.5  # px
+    # The third, short track ends at frame 5: its lone sighting beyond the gap is dropped,
+    # and with it its boxes of frames 6 and 7.
+    scores = evaluate_boxes(r.detections, truth)
+    assert scores.precision == 1.0 and scores.found == len(np.concatenate(list(
+        truth.values()))) - 2
+    plain = inspect_sequence(images, poses, model, C0001_VOLUME,
+                             InspectionParameters(fill_gaps=False))
+    assert len(plain.detections[6]) == 0
+    assert evaluate_boxes(plain.detections, truth).found == scores.found - 2
 
 
 def test_outside_the_volume_is_rejected(sequence):

@@ -109,6 +109,15 @@ class InspectionParameters:
     look_evidence : float
         Evidence a refined peak needs in a view to be a detection of the track there
         ("look again" where single-view detection missed).
+    fill_gaps : bool
+        An accepted flaw gets a box in each view between its first and last detection where
+        it was not detected but its point lies at least ``completeness_margin_px`` inside
+        the casting mask: the box of its point's projection, of the median size of its
+        detected boxes, marked as predicted (``"predicted": true`` in results.json). The
+        flaw is verified in 3-D and crosses that view; it was too faint there, or its peak
+        strayed beyond ``search_radius_px``. Views before its first and after its last
+        detection get none: at an end of the track the flaw may be leaving the field or
+        hidden, and on C0001 its annotators mark no box there.
     min_views : int
         A flaw must be detected in at least this many views.
     max_rms_px : float
@@ -247,6 +256,7 @@ class InspectionParameters:
     completeness_margin_px: float = 6.0
     search_radius_px: float = 4.0
     look_evidence: float = 1.3
+    fill_gaps: bool = True
     min_views: int = 5
     max_rms_px: float = 2.0
     max_final_rms_px: float = 3.0

@@ -16,7 +16,7 @@ from .features import boxes_around, region_features
 from .matching import match_pairs, rotation_angles
 from .parameters import InspectionParameters
 from .potential import LOG_UNITS, FrameEvidence, analyse_frame, casting_mask, log_grey
-from .tracking import Track, merge_tracks, score_hypotheses, track_flaws
+from .tracking import Track, gap_views, merge_tracks, score_hypotheses, track_flaws
 from .verification import joint_refit
 from .views import ViewSet
 
@@ -40,6 +40,10 @@ class Flaw:
     position_sigma_mm : ndarray, (3,)
         Standard deviation of the position along X, Y, Z from the views' geometry and the
         residuals (:meth:`~epiray.inspection.views.ViewSet.position_sigma`), mm.
+    predicted_frames : list of int
+        Frames between its first and last detection where it was not detected but lies in
+        the casting (``params.fill_gaps``): its box there is the projection of its point.
+    predicted_boxes : ndarray, (P, 4)
     """
 
     id: int
@@ -50,6 +54,8 @@ class Flaw:
     reprojection_rms_px: float
     score: float
     position_sigma_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    predicted_frames: list = field(default_factory=list)
+    predicted_boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
 
 @dataclass
@@ -65,6 +71,9 @@ class InspectionResult:
         Final (tracked) boxes per frame.
     detection_flaw : dict frame -> ndarray (K,) of int
         The flaw id of each box.
+    detection_predicted : dict frame -> ndarray (K,) of bool
+        Whether each box is a flaw's predicted one (:attr:`Flaw.predicted_frames`), not a
+        detection.
     single_view : dict frame -> ndarray (K, 4)
         Potential flaws before tracking (evidence >= ``single_evidence``).
     tracks : list of Track
@@ -95,6 +104,7 @@ class InspectionResult:
     parameters: InspectionParameters = field(default_factory=InspectionParameters)
     hypotheses: int = 0
     single_view_features: dict = field(repr=False, default_factory=dict)
+    detection_predicted: dict = field(repr=False, default_factory=dict)
 
 
 def view_references(log_images: Sequence[np.ndarray], masks: Sequence[np.ndarray],
@@ -275,21 +285,30 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
                          log_images=logs, backgrounds=backgrounds)
     timings["tracking"] = time.perf_counter() - t0
 
-    flaws, detections, owner = _collect(model, pose_list, order, images, tracks, evidence,
-                                        params, references if with_reference else None)
+    flaws, detections, owner, predicted = _collect(
+        model, pose_list, order, images, tracks, evidence, params,
+        references if with_reference else None)
     return InspectionResult(order, flaws, detections, owner, single, tracks,
                             dict(zip(order, evidence, strict=True)), timings, [], params,
-                            len(hyp), single_features)
+                            len(hyp), single_features, predicted)
 
 
 def _collect(model, poses, order: Sequence[int], images, tracks: list[Track],
              evidence: Sequence[FrameEvidence], params: InspectionParameters,
              mean_references: Sequence[np.ndarray | None] | None = None):
-    """Merge accepted tracks into flaws; boxes per view (union over merged tracks).
+    """Merge accepted tracks into flaws; boxes per view (union over merged tracks), and
+    (``params.fill_gaps``) the predicted boxes of the flaws' gaps.
 
     A merged flaw's point is triangulated from its per-view centres (weighted by the members'
     evidence) and then, with ``mean_references`` and ``params.joint_point``, fitted to the
     windows of all its views at once, as its members' were.
+
+    Returns
+    -------
+    flaws : list of Flaw
+        Strongest first, numbered from 1.
+    detections, flaw_of, predicted : dict frame -> ndarray
+        Per frame the boxes (K, 4), their flaw ids (K,) and whether each is predicted (K,).
     """
     accepted = sorted((t for t in tracks if t.accepted), key=lambda t: -t.score)
     shape = evidence[0].shape
@@ -319,18 +338,42 @@ def _collect(model, poses, order: Sequence[int], images, tracks: list[Track],
                 position, residuals = joint_refit(viewset, raw, mean_references, views,
                                                   pixels, position, residuals, params)
         rms = float(np.sqrt(np.nanmean(residuals ** 2)))
-        flaws.append(Flaw(0, position, [order[k] for k in views], pixels,
-                          np.array(boxes).reshape(-1, 4), rms,
-                          max(t.score for t in members),
-                          viewset.position_sigma(views, position, residuals)))
+        flaw = Flaw(0, position, [order[k] for k in views], pixels,
+                    np.array(boxes).reshape(-1, 4), rms, max(t.score for t in members),
+                    viewset.position_sigma(views, position, residuals))
+        if params.fill_gaps:
+            _predict_gaps(viewset, evidence, order, views, flaw, params.completeness_margin_px)
+        flaws.append(flaw)
     flaws.sort(key=lambda f: -f.score)
     boxes: dict[int, list] = {f: [] for f in order}
     owner: dict[int, list] = {f: [] for f in order}
+    predicted: dict[int, list] = {f: [] for f in order}
     for number, flaw in enumerate(flaws, start=1):
         flaw.id = number
-        for f, b in zip(flaw.frames, flaw.boxes, strict=True):
-            boxes[f].append(b)
-            owner[f].append(number)
+        for frames, flaw_boxes, guess in ((flaw.frames, flaw.boxes, False),
+                                          (flaw.predicted_frames, flaw.predicted_boxes, True)):
+            for f, b in zip(frames, flaw_boxes, strict=True):
+                boxes[f].append(b)
+                owner[f].append(number)
+                predicted[f].append(guess)
     detections = {f: np.array(boxes[f]).reshape(-1, 4) for f in order}
     flaw_of = {f: np.array(owner[f], dtype=int) for f in order}
-    return flaws, detections, flaw_of
+    guessed = {f: np.array(predicted[f], dtype=bool) for f in order}
+    return flaws, detections, flaw_of, guessed
+
+
+def _predict_gaps(viewset: ViewSet, evidence: Sequence[FrameEvidence], order: Sequence[int],
+                  views: np.ndarray, flaw: Flaw, margin_px: float) -> None:
+    """Give a flaw a box at its point's projection in the views of its gaps
+    (:func:`~epiray.inspection.tracking.gap_views`), of its detected boxes' median size."""
+    gaps = gap_views(viewset, evidence, flaw.position_mm, views, margin_px)
+    if gaps.size == 0:
+        return
+    centres = viewset.project(flaw.position_mm[None], gaps)[:, 0]
+    half = np.median(flaw.boxes[:, 2:] - flaw.boxes[:, :2], axis=0) / 2.0
+    h, w = evidence[0].shape
+    box = np.concatenate([centres - half, centres + half], axis=1)
+    box[:, [0, 2]] = np.clip(box[:, [0, 2]], 0, w - 1)
+    box[:, [1, 3]] = np.clip(box[:, [1, 3]], 0, h - 1)
+    flaw.predicted_frames = [order[k] for k in gaps]
+    flaw.predicted_boxes = box

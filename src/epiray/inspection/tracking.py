@@ -287,15 +287,65 @@ def completeness(views: ViewSet, frames: Sequence[FrameEvidence], track: Track,
 
     Real flaws are seen in (nearly) every such view; a coincidental alignment of noise or
     structure is patchy. A view counts only when the point lies at least ``margin_px`` inside
-    the mask (the mask holds the projection and the four points that far from it along x and
-    y): a flaw at the mask's edge is half cut off and need not be detected there.
+    the mask (see :func:`inside_mask`): a flaw at the mask's edge is half cut off and need
+    not be detected there.
     """
     span = np.arange(int(track.views.min()), int(track.views.max()) + 1)
     x = views.project(track.position[None], span)[:, 0]
+    visible = int(inside_mask(frames, span, x, margin_px).sum())
+    return float(min(len(track.views) / max(visible, 1), 1.0))
+
+
+def inside_mask(frames: Sequence[FrameEvidence], view_indices: np.ndarray, pixels: np.ndarray,
+                margin_px: float = 0.0) -> np.ndarray:
+    """Whether each pixel lies at least ``margin_px`` inside its view's casting mask.
+
+    Parameters
+    ----------
+    frames : sequence of FrameEvidence
+    view_indices : ndarray of int, (V,)
+    pixels : ndarray, (V, 2)
+        One pixel per view, px.
+    margin_px : float
+        The mask must hold the pixel and the four points this far from it along x and y.
+
+    Returns
+    -------
+    ndarray of bool, (V,)
+    """
     probes = np.array([[0.0, 0.0], [margin_px, 0.0], [-margin_px, 0.0], [0.0, margin_px],
                        [0.0, -margin_px]])
-    visible = sum(bool(frames[k].in_mask(p + probes).all()) for k, p in zip(span, x, strict=True))
-    return float(min(len(track.views) / max(visible, 1), 1.0))
+    return np.array([bool(frames[k].in_mask(p + probes).all())
+                     for k, p in zip(view_indices, pixels, strict=True)], dtype=bool)
+
+
+def gap_views(views: ViewSet, frames: Sequence[FrameEvidence], point: np.ndarray,
+              detected: np.ndarray, margin_px: float = 0.0) -> np.ndarray:
+    """The views between a flaw's first and last detection in which it was not detected
+    although its point projects at least ``margin_px`` inside the casting mask.
+
+    Parameters
+    ----------
+    views : ViewSet
+    frames : sequence of FrameEvidence
+        Aligned with ``views``.
+    point : ndarray, (3,)
+        The flaw's point, mm.
+    detected : ndarray of int, (V,)
+        The views it is detected in.
+    margin_px : float
+
+    Returns
+    -------
+    ndarray of int, (G,)
+        Sorted view indices.
+    """
+    detected = np.asarray(detected, dtype=int)
+    span = np.setdiff1d(np.arange(detected.min(), detected.max() + 1), detected)
+    if span.size == 0:
+        return span
+    x = views.project(np.asarray(point, dtype=np.float64)[None], span)[:, 0]
+    return span[inside_mask(frames, span, x, margin_px)]
 
 
 def trajectory_distance(views: ViewSet, track: Track, points: np.ndarray) -> np.ndarray:

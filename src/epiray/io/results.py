@@ -4,15 +4,18 @@ Format::
 
     {"series": "...", "mode": "tracked" | "single-view", "frames": [1, 2, ...],
      "flaws": [{"id": 1, "position_mm": [X, Y, Z], "frames": [7, 8, ...],
-                "reprojection_rms_px": 1.1, "position_sigma_mm": [0.1, 0.1, 0.9],
-                "score": 31.0}, ...],
-     "detections": [{"frame": 7, "box": [x1, y1, x2, y2], "flaw": 1}, ...],
+                "predicted_frames": [9], "reprojection_rms_px": 1.1,
+                "position_sigma_mm": [0.1, 0.1, 0.9], "score": 31.0}, ...],
+     "detections": [{"frame": 7, "box": [x1, y1, x2, y2], "flaw": 1,
+                     "predicted": false}, ...],
      "skipped_frames": [{"frame": 5, "reason": "..."}],
      "parameters": {...}}
 
 Boxes are in epiray's 0-based pixel coordinates (x = column). ``flaw`` is the id of the flaw
-a tracked detection belongs to, ``null`` for single-view potential flaws. ``flaws`` is empty
-in single-view mode.
+a tracked detection belongs to, ``null`` for single-view potential flaws. A flaw's
+``frames`` are those it is detected in; ``predicted_frames`` lie in gaps of its track, where
+its box (``"predicted": true``) is the projection of its 3-D point (see
+``InspectionParameters.fill_gaps``). ``flaws`` is empty in single-view mode.
 """
 
 from __future__ import annotations
@@ -60,16 +63,19 @@ def results_to_dict(result, *, mode: str = "tracked", series: str = "",
             flaws.append({"id": int(flaw.id),
                           "position_mm": [round(float(v), 4) for v in flaw.position_mm],
                           "frames": [int(f) for f in flaw.frames],
+                          "predicted_frames": [int(f) for f in flaw.predicted_frames],
                           "reprojection_rms_px": _finite(round(flaw.reprojection_rms_px, 4)),
                           "position_sigma_mm": [_finite(round(float(v), 4))
                                                 for v in flaw.position_sigma_mm],
                           "score": round(float(flaw.score), 4)})
         for frame in result.frames:
-            for box, owner in zip(result.detections[frame], result.detection_flaw[frame],
-                                  strict=True):
+            guessed = result.detection_predicted.get(
+                frame, np.zeros(len(result.detections[frame]), bool))
+            for box, owner, guess in zip(result.detections[frame],
+                                         result.detection_flaw[frame], guessed, strict=True):
                 detections.append({"frame": int(frame),
                                    "box": [round(float(v), 2) for v in box],
-                                   "flaw": int(owner)})
+                                   "flaw": int(owner), "predicted": bool(guess)})
     else:
         for frame in result.frames:
             for box in result.single_view[frame]:

@@ -48,8 +48,9 @@ def _boxes(ax, boxes, colour, style="-", width=1.0, labels=None):
 
 
 def detections_figure(series, result, frames, truth=None):
-    """Views with single-view potential flaws (yellow), tracked detections (red, flaw id)
-    and ground truth (green, dashed). Returns a matplotlib Figure."""
+    """Views with single-view potential flaws (yellow), tracked detections (red, flaw id;
+    dotted where predicted in a gap of the track) and ground truth (green, dashed). Returns
+    a matplotlib Figure."""
     cols = min(len(frames), 2)
     rows = int(np.ceil(len(frames) / cols))
     fig = _new_figure(6.4 * cols, 4.9 * rows)
@@ -59,8 +60,11 @@ def detections_figure(series, result, frames, truth=None):
         _boxes(ax, result.single_view[frame], "yellow", width=0.6)
         if truth is not None:
             _boxes(ax, truth.get(frame, np.zeros((0, 4))), "lime", "--", 1.2)
-        _boxes(ax, result.detections[frame], "red", width=1.4,
-               labels=result.detection_flaw[frame])
+        guessed = result.detection_predicted.get(
+            frame, np.zeros(len(result.detections[frame]), bool))
+        for style, which in (("-", ~guessed), (":", guessed)):
+            _boxes(ax, result.detections[frame][which], "red", style, width=1.4,
+                   labels=result.detection_flaw[frame][which])
         ax.set_title(f"frame {frame}: {len(result.single_view[frame])} potential, "
                      f"{len(result.detections[frame])} tracked", fontsize=9)
         ax.set_axis_off()
@@ -204,11 +208,13 @@ def inspection_report_html(series, result, *, volume, evaluation=None,
     parts.append("<h2>Flaws</h2>" + _table(
         [[f.id, ", ".join(f"{v:.1f}" for v in f.position_mm),
           ", ".join(f"{v:.1f}" for v in f.position_sigma_mm), f"{f.frames[0]}-{f.frames[-1]}",
-          len(f.frames), f"{f.reprojection_rms_px:.2f}", f"{f.score:.1f}"]
+          len(f.frames), len(f.predicted_frames), f"{f.reprojection_rms_px:.2f}",
+          f"{f.score:.1f}"]
          for f in result.flaws],
         ["id", "position (mm)", "std. dev. X, Y, Z (mm)", "frames", "views",
-         "RMS residual (px)", "score"]))
-    figures = [("Detections (yellow: single view, red: tracked, green dashed: truth)",
+         "predicted in gaps", "RMS residual (px)", "score"]))
+    figures = [("Detections (yellow: single view, red: tracked, dotted where predicted in a "
+                "gap, green dashed: truth)",
                 detections_figure(series, result, shown, truth))]
     # The view pair (4 views apart) in which most flaws are matched.
     pairs = [(sum(f in fl.frames and g in fl.frames for fl in result.flaws), f, g)

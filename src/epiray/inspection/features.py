@@ -125,8 +125,20 @@ def boxes_around(centres: np.ndarray, radius_px: np.ndarray, shape: tuple[int, i
     """
     centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
     half = np.clip(np.asarray(radius_px, dtype=np.float64) + 2.0, min_half, max_half)
+    return clip_boxes(np.concatenate([centres - half[:, None], centres + half[:, None]],
+                                     axis=1), shape)
+
+
+def clip_boxes(boxes: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Boxes ``(K, 4)`` ``[x1, y1, x2, y2]`` clipped in place to an image of ``shape``
+    ``(H, W)``, and returned.
+
+    Examples
+    --------
+    >>> clip_boxes(np.array([[-3.0, 5.0, 12.0, 120.0]]), (100, 10)).tolist()
+    [[0.0, 5.0, 9.0, 99.0]]
+    """
     h, w = shape
-    boxes = np.concatenate([centres - half[:, None], centres + half[:, None]], axis=1)
     boxes[:, [0, 2]] = np.clip(boxes[:, [0, 2]], 0, w - 1)
     boxes[:, [1, 3]] = np.clip(boxes[:, [1, 3]], 0, h - 1)
     return boxes

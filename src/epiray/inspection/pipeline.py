@@ -12,7 +12,7 @@ from ..geometry.model import ProjectionModel
 from ..geometry.pose import Pose
 from .background import SymmetricBackground, symmetric_backgrounds
 from .concurrency import thread_map
-from .features import boxes_around, region_features
+from .features import boxes_around, clip_boxes, region_features
 from .matching import match_pairs, rotation_angles
 from .parameters import InspectionParameters
 from .potential import LOG_UNITS, FrameEvidence, analyse_frame, casting_mask, log_grey
@@ -105,6 +105,11 @@ class InspectionResult:
     hypotheses: int = 0
     single_view_features: dict = field(repr=False, default_factory=dict)
     detection_predicted: dict = field(repr=False, default_factory=dict)
+
+    def is_predicted(self, frame: int) -> np.ndarray:
+        """Whether each of a frame's boxes is predicted, bool (K,) (all False where
+        :attr:`detection_predicted` has no entry for the frame)."""
+        return self.detection_predicted.get(frame, np.zeros(len(self.detections[frame]), bool))
 
 
 def view_references(log_images: Sequence[np.ndarray], masks: Sequence[np.ndarray],
@@ -366,14 +371,10 @@ def _predict_gaps(viewset: ViewSet, evidence: Sequence[FrameEvidence], order: Se
                   views: np.ndarray, flaw: Flaw, margin_px: float) -> None:
     """Give a flaw a box at its point's projection in the views of its gaps
     (:func:`~epiray.inspection.tracking.gap_views`), of its detected boxes' median size."""
-    gaps = gap_views(viewset, evidence, flaw.position_mm, views, margin_px)
+    gaps, centres = gap_views(viewset, evidence, flaw.position_mm, views, margin_px)
     if gaps.size == 0:
         return
-    centres = viewset.project(flaw.position_mm[None], gaps)[:, 0]
     half = np.median(flaw.boxes[:, 2:] - flaw.boxes[:, :2], axis=0) / 2.0
-    h, w = evidence[0].shape
-    box = np.concatenate([centres - half, centres + half], axis=1)
-    box[:, [0, 2]] = np.clip(box[:, [0, 2]], 0, w - 1)
-    box[:, [1, 3]] = np.clip(box[:, [1, 3]], 0, h - 1)
     flaw.predicted_frames = [order[k] for k in gaps]
-    flaw.predicted_boxes = box
+    flaw.predicted_boxes = clip_boxes(np.concatenate([centres - half, centres + half], axis=1),
+                                      evidence[0].shape)

@@ -320,9 +320,10 @@ def inside_mask(frames: Sequence[FrameEvidence], view_indices: np.ndarray, pixel
 
 
 def gap_views(views: ViewSet, frames: Sequence[FrameEvidence], point: np.ndarray,
-              detected: np.ndarray, margin_px: float = 0.0) -> np.ndarray:
+              detected: np.ndarray, margin_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """The views between a flaw's first and last detection in which it was not detected
-    although its point projects at least ``margin_px`` inside the casting mask.
+    although its point projects at least ``margin_px`` inside the casting mask, and the
+    point's projections there.
 
     Parameters
     ----------
@@ -337,15 +338,16 @@ def gap_views(views: ViewSet, frames: Sequence[FrameEvidence], point: np.ndarray
 
     Returns
     -------
-    ndarray of int, (G,)
+    gaps : ndarray of int, (G,)
         Sorted view indices.
+    pixels : ndarray, (G, 2)
+        The point's projection in each, px.
     """
     detected = np.asarray(detected, dtype=int)
     span = np.setdiff1d(np.arange(detected.min(), detected.max() + 1), detected)
-    if span.size == 0:
-        return span
     x = views.project(np.asarray(point, dtype=np.float64)[None], span)[:, 0]
-    return span[inside_mask(frames, span, x, margin_px)]
+    inside = inside_mask(frames, span, x, margin_px)
+    return span[inside], x[inside]
 
 
 def trajectory_distance(views: ViewSet, track: Track, points: np.ndarray) -> np.ndarray:

@@ -69,10 +69,9 @@ def results_to_dict(result, *, mode: str = "tracked", series: str = "",
                                                 for v in flaw.position_sigma_mm],
                           "score": round(float(flaw.score), 4)})
         for frame in result.frames:
-            guessed = result.detection_predicted.get(
-                frame, np.zeros(len(result.detections[frame]), bool))
             for box, owner, guess in zip(result.detections[frame],
-                                         result.detection_flaw[frame], guessed, strict=True):
+                                         result.detection_flaw[frame],
+                                         result.is_predicted(frame), strict=True):
                 detections.append({"frame": int(frame),
                                    "box": [round(float(v), 2) for v in box],
                                    "flaw": int(owner), "predicted": bool(guess)})

@@ -60,8 +60,7 @@ def detections_figure(series, result, frames, truth=None):
         _boxes(ax, result.single_view[frame], "yellow", width=0.6)
         if truth is not None:
             _boxes(ax, truth.get(frame, np.zeros((0, 4))), "lime", "--", 1.2)
-        guessed = result.detection_predicted.get(
-            frame, np.zeros(len(result.detections[frame]), bool))
+        guessed = result.is_predicted(frame)
         for style, which in (("-", ~guessed), (":", guessed)):
             _boxes(ax, result.detections[frame][which], "red", style, width=1.4,
                    labels=result.detection_flaw[frame][which])

@@ -53,6 +53,33 @@ def test_flaws_lie_inside_the_documented_volume(c0001_result):
     assert np.min(np.linalg.norm(p - [-48.1, -0.9, -20.0], axis=1)) < 3.0
 
 
+def test_refused_tracks_and_the_misses_they_explain(c0001, c0001_result):
+    from epiray.inspection.evaluation import evaluate_series
+    from epiray.io.results import results_to_dict
+
+    refused = c0001_result.refused()
+    # Measured: 25 refused (17 under the score, 8 in fewer than 5 views), none accepted.
+    assert len(refused) >= 10 and all(t.reason and not t.accepted for t in refused)
+    assert [t.score for t in refused] == sorted((t.score for t in refused), reverse=True)
+    listed = results_to_dict(c0001_result)["refused"]
+    assert [t["frames"] for t in listed] == [[c0001_result.frames[k] for k in t.views]
+                                             for t in refused]
+    # On frames 1-18 two physical flaws are seen only in their last 2-3 frames (they enter
+    # the field at 16-18): too few views for a track, and nothing tracked comes near them.
+    result, _, _ = inspect_series(c0001, frames=list(range(1, 19)))
+    document = results_to_dict(result)
+    (row,) = [r for r in evaluate_series(document, c0001) if r["level"] == "physical flaws"]
+    assert row["truth"] - row["found"] == len(row["missed"]) == 2
+    assert all(m["nearest"] is None and m["frames"][0] >= 16 for m in row["missed"])
+    # The report lists the refused tracks and the misses.
+    from epiray.report.inspection_report import inspection_report_html
+
+    page = inspection_report_html(c0001, result, volume=C0001_VOLUME, evaluation=[row],
+                                  views=1)
+    assert f"Refused tracks ({min(15, len(result.refused()))} strongest of" in page
+    assert page.count("nothing tracked near it") == 2
+
+
 def test_holdout_halves(c0001):
     # Same parameters on the odd and on the even frames (10 degree steps).
     for frames in ([f for f in c0001.frames if f % 2], [f for f in c0001.frames if not f % 2]):

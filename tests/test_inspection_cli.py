@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import re
+import shutil
 
 import numpy as np
 import pytest
@@ -16,7 +18,7 @@ from epiray.io.gdxray import (
 )
 from epiray.io.images import write_image
 from epiray.io.results import detections_by_frame, read_results, write_results
-from inspection_synth import synthetic_sequence
+from inspection_synth import TRUE_POINTS, synthetic_sequence
 
 
 def _write_series(folder, n_frames=8):
@@ -64,6 +66,52 @@ def test_inspect_then_evaluate(series_dir, tmp_path, capsys):
     assert len(lines) == 2  # single view and tracked
     assert lines[1].count("1.000") == 2  # tracked recall and precision on this easy series
     assert "physical flaws" in stdout
+
+
+def _missed_lines(stdout: str) -> list[str]:
+    return [line for line in stdout.splitlines() if line.startswith("missed ")]
+
+
+def test_evaluate_names_what_came_closest_to_a_missed_flaw(series_dir, tmp_path, capsys):
+    out = tmp_path / "results.json"
+    code, _, stderr = run_cli(["inspect", series_dir, "-o", out], capsys)
+    assert code == 0, stderr
+    doc = read_results(out)
+    assert all(t["reason"] and len(t["frames"]) >= 2 for t in doc["refused"])
+    code, stdout, _ = run_cli(["evaluate", out, series_dir], capsys)
+    assert code == 0 and _missed_lines(stdout) == []  # all three found
+    # Take flaw 1 out of the results and list it as refused: evaluate names it, with the
+    # median distance of its projections to the flaw's box centres.
+    gone = doc["flaws"][0]
+    doc["flaws"] = doc["flaws"][1:]
+    doc["detections"] = [d for d in doc["detections"] if d["flaw"] != gone["id"]]
+    doc["refused"] = [{"position_mm": gone["position_mm"], "frames": gone["frames"],
+                       "score": 5.0, "reason": "a reason under test"}]
+    write_results(out, doc)
+    code, stdout, stderr = run_cli(["evaluate", out, series_dir], capsys)
+    assert code == 0, stderr
+    (line,) = _missed_lines(stdout)
+    assert line.startswith("missed physical flaw ")
+    assert f"{len(gone['frames'])} views, score 5.0: a reason under test" in line
+    assert float(re.search(r"refused track, ([\d.]+) px away", line).group(1)) < 2.0
+    # Against 3-D truth (flaws.json) the distance is in mm; with nothing left, nothing near.
+    from epiray.io.flaws import write_flaws
+
+    copy = tmp_path / "T0001"
+    shutil.copytree(series_dir, copy)
+    write_flaws(copy / "flaws.json", [{"id": i, "position_mm": p, "size_mm": [3, 3, 3]}
+                                      for i, p in enumerate(TRUE_POINTS, start=1)])
+    code, stdout, stderr = run_cli(["evaluate", out, copy], capsys)
+    assert code == 0, stderr
+    (line,) = _missed_lines(stdout)
+    distance = float(re.search(r"refused track, ([\d.]+) mm away", line).group(1))
+    expected = np.linalg.norm(np.subtract(gone["position_mm"], TRUE_POINTS), axis=1).min()
+    assert distance == pytest.approx(expected, abs=0.01) and distance < 1.0
+    doc["refused"] = []
+    write_results(out, doc)
+    code, stdout, _ = run_cli(["evaluate", out, copy], capsys)
+    (line,) = _missed_lines(stdout)
+    assert line.endswith("nothing tracked near it")
 
 
 def test_single_view_mode(series_dir, tmp_path, capsys):
@@ -139,8 +187,12 @@ def test_results_round_trip_and_errors(tmp_path):
     back = read_results(path)
     assert back["flaws"][0]["position_mm"] == [1.0, 2.0, 3.0]
     assert detections_by_frame(back)[2].tolist() == [[1.0, 1.0, 6.0, 6.0]]
+    assert back["refused"] == []  # older documents have none
     path.write_text('{"flaws": [], "detections": [{"frame": 1, "box": [0, 0, 5]}]}')
     with pytest.raises(ValueError, match="detection 0"):
+        read_results(path)
+    path.write_text('{"detections": [], "refused": [{"position_mm": [1, 2], "frames": [1]}]}')
+    with pytest.raises(ValueError, match=r"r\.json: refused track 0 is malformed"):
         read_results(path)
     path.write_text("{not json")
     with pytest.raises(ValueError, match="not valid JSON"):

@@ -140,7 +140,7 @@ def evaluate_command(
     series: Path = typer.Argument(..., help="The series folder, with ground_truth.txt."),
 ):
     """Box-level (and flaw-level) precision and recall against the series' ground truth."""
-    from ..inspection.evaluation import evaluate_series
+    from ..inspection.evaluation import describe_miss, evaluate_series
     from ..io import load_gdxray
     from ..io.results import read_results
 
@@ -162,3 +162,6 @@ def evaluate_command(
     for row in rows:
         if row.get("note"):
             Console().print(f"{row['result']} {row['level']}: {row['note']}", highlight=False)
+    for row in rows:  # one line each (no wrapping), to read or to grep
+        for miss in row.get("missed", []):
+            Console(soft_wrap=True).print(f"missed {describe_miss(miss)}", highlight=False)

@@ -111,6 +111,14 @@ class InspectionResult:
         :attr:`detection_predicted` has no entry for the frame)."""
         return self.detection_predicted.get(frame, np.zeros(len(self.detections[frame]), bool))
 
+    def refused(self) -> list[Track]:
+        """The refined tracks that were not accepted, strongest first: what the multiple-view
+        verification took for false alarms, each with its ``reason``. Only tracks with a
+        3-D point and at least two views; their ``views`` index :attr:`frames`."""
+        refused = [t for t in self.tracks if not t.accepted and len(t.views) >= 2
+                   and np.isfinite(t.position).all()]
+        return sorted(refused, key=lambda t: -t.score)
+
 
 def view_references(log_images: Sequence[np.ndarray], masks: Sequence[np.ndarray],
                     poses: Sequence[Pose], model: ProjectionModel,

@@ -8,6 +8,8 @@ Format::
                 "position_sigma_mm": [0.1, 0.1, 0.9], "score": 31.0}, ...],
      "detections": [{"frame": 7, "box": [x1, y1, x2, y2], "flaw": 1,
                      "predicted": false}, ...],
+     "refused": [{"position_mm": [X, Y, Z], "frames": [3, 4, ...], "score": 9.1,
+                  "reason": "..."}, ...],
      "skipped_frames": [{"frame": 5, "reason": "..."}],
      "parameters": {...}}
 
@@ -15,7 +17,10 @@ Boxes are in epiray's 0-based pixel coordinates (x = column). ``flaw`` is the id
 a tracked detection belongs to, ``null`` for single-view potential flaws. A flaw's
 ``frames`` are those it is detected in; ``predicted_frames`` lie in gaps of its track, where
 its box (``"predicted": true``) is the projection of its 3-D point (see
-``InspectionParameters.fill_gaps``). ``flaws`` is empty in single-view mode.
+``InspectionParameters.fill_gaps``). ``refused`` lists the tracks the multiple-view
+verification refused, strongest first, each with the reason (what a missed flaw came
+closest to; ``epiray evaluate`` names it). ``flaws`` and ``refused`` are empty in
+single-view mode.
 """
 
 from __future__ import annotations
@@ -57,7 +62,7 @@ def results_to_dict(result, *, mode: str = "tracked", series: str = "",
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    flaws, detections = [], []
+    flaws, detections, refused = [], [], []
     if mode == "tracked":
         for flaw in result.flaws:
             flaws.append({"id": int(flaw.id),
@@ -75,13 +80,18 @@ def results_to_dict(result, *, mode: str = "tracked", series: str = "",
                 detections.append({"frame": int(frame),
                                    "box": [round(float(v), 2) for v in box],
                                    "flaw": int(owner), "predicted": bool(guess)})
+        for track in result.refused():
+            refused.append({"position_mm": [round(float(v), 4) for v in track.position],
+                            "frames": [int(result.frames[k]) for k in track.views],
+                            "score": round(float(track.score), 4),
+                            "reason": str(track.reason)})
     else:
         for frame in result.frames:
             for box in result.single_view[frame]:
                 detections.append({"frame": int(frame),
                                    "box": [round(float(v), 2) for v in box], "flaw": None})
     return {"series": str(series), "mode": mode, "frames": [int(f) for f in result.frames],
-            "flaws": flaws, "detections": detections,
+            "flaws": flaws, "detections": detections, "refused": refused,
             "skipped_frames": [{"frame": int(f), "reason": str(r)} for f, r in (skipped or [])],
             "parameters": parameters or {}}
 
@@ -107,7 +117,8 @@ def read_results(path) -> dict:
     Returns
     -------
     dict
-        With ``flaws`` and ``detections`` checked (boxes as 4 floats, frames as int).
+        With ``flaws``, ``detections`` and ``refused`` checked (boxes as 4 floats, frames
+        as int; ``refused`` empty when the document has none).
 
     Raises
     ------
@@ -135,6 +146,17 @@ def read_results(path) -> dict:
             flaw["frames"] = [int(v) for v in flaw.get("frames", [])]
         except (KeyError, TypeError, ValueError) as error:
             raise ValueError(f"{path}: flaw {k} is malformed ({error})") from None
+    document.setdefault("refused", [])
+    for k, track in enumerate(document["refused"]):
+        try:
+            track["position_mm"] = [float(v) for v in track["position_mm"]]
+            if len(track["position_mm"]) != 3:
+                raise ValueError("position_mm needs 3 values")
+            track["frames"] = [int(v) for v in track["frames"]]
+            track["score"] = float(track.get("score", float("nan")))
+            track["reason"] = str(track.get("reason", ""))
+        except (KeyError, TypeError, ValueError) as error:
+            raise ValueError(f"{path}: refused track {k} is malformed ({error})") from None
     return document
 
 

@@ -4,8 +4,9 @@ One self-contained HTML file (figures embedded as PNG): for a few views, the ima
 potential flaws (single view), the tracked detections and the ground truth; epipolar curves
 of the flaws of one view drawn in a later view, through their matches; each flaw's trajectory
 through the sequence (the projections of its 3-D point in every frame: an ellipse for a
-rotating part); the flaws' 3-D positions inside the casting volume; the evaluation when the
-series has ground truth.
+rotating part); the flaws' 3-D positions inside the casting volume; the strongest tracks the
+verification refused, with the reason; the evaluation when the series has ground truth, with
+what came closest to each missed flaw.
 """
 
 from __future__ import annotations
@@ -19,7 +20,10 @@ import numpy as np
 
 from ..geometry.epipolar import epipolar_curve
 from ..geometry.volume import Box
+from ..inspection.evaluation import describe_miss
 from ..io.atomic import write_text_atomic
+
+REFUSED_SHOWN = 15  # the strongest refused tracks the report lists
 
 
 def _figure_png(fig) -> str:
@@ -204,6 +208,10 @@ def inspection_report_html(series, result, *, volume, evaluation=None,
               r["output"], r["correct"], f"{r['precision']:.3f}"] for r in evaluation],
             ["result", "level", "truth", "found", "recall", "output", "correct",
              "precision"]))
+        missed = [describe_miss(m) for r in evaluation for m in r.get("missed", [])]
+        if missed:
+            parts.append("<p>Missed, and what came closest:</p><ul>"
+                         + "".join(f"<li>{html.escape(m)}</li>" for m in missed) + "</ul>")
     parts.append("<h2>Flaws</h2>" + _table(
         [[f.id, ", ".join(f"{v:.1f}" for v in f.position_mm),
           ", ".join(f"{v:.1f}" for v in f.position_sigma_mm), f"{f.frames[0]}-{f.frames[-1]}",
@@ -212,6 +220,15 @@ def inspection_report_html(series, result, *, volume, evaluation=None,
          for f in result.flaws],
         ["id", "position (mm)", "std. dev. X, Y, Z (mm)", "frames", "views",
          "predicted in gaps", "RMS residual (px)", "score"]))
+    refused = result.refused()
+    if refused:
+        shown_refused = refused[:REFUSED_SHOWN]
+        parts.append(f"<h2>Refused tracks ({len(shown_refused)} strongest of {len(refused)})"
+                     "</h2>" + _table(
+                         [[", ".join(f"{v:.1f}" for v in t.position),
+                           f"{frames[t.views.min()]}-{frames[t.views.max()]}", len(t.views),
+                           f"{t.score:.1f}", t.reason] for t in shown_refused],
+                         ["position (mm)", "frames", "views", "score", "why refused"]))
     figures = [("Detections (yellow: single view, red: tracked, dotted where predicted in a "
                 "gap, green dashed: truth)",
                 detections_figure(series, result, shown, truth))]

@@ -13,7 +13,9 @@ Prints the best of a few repetitions (the machine is shared).
 superimposed flaws (six 2-6 mm flaws each, without and with the symmetry) and simulated
 wheel sequences (36 frames, six 2-8 mm flaws; they declare their symmetry): box and flaw
 level recall and precision, and the 3-D error of the found flaws (a true flaw is found
-within 3 mm), per series and summed over the seeds. The true flaws are also counted by how
+within 3 mm), per series and summed over the seeds, with the missed flaws counted by what
+came closest to them (``epiray evaluate``'s lines: nothing tracked, an accepted flaw beyond
+3 mm, or a refused track by its reason). The true flaws are also counted by how
 detectable they are: the SNR a matched filter knowing each flaw's exact image would reach
 against the clutter the detector faces there (the frame's difference to its flaw-free
 reference from the symmetric copies, without the flaw), over all the frames the flaw is in.
@@ -31,17 +33,20 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import tempfile
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 
 from epiray.inspection import evaluate_boxes, inspect_series
 from epiray.inspection.concurrency import available_cores, thread_map
-from epiray.inspection.evaluation import FLAW_DISTANCE_MM
+from epiray.inspection.evaluation import FLAW_DISTANCE_MM, evaluate_series
 from epiray.inspection.parameters import InspectionParameters
 from epiray.io import load_gdxray
+from epiray.io.results import results_to_dict
 from timing import best_time, run_timed
 
 REPEATS = 5
@@ -120,7 +125,24 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
                     total.setdefault(key, []).append(int(value))
                 if truth_snr is not None:
                     total.setdefault("snr", []).extend(zip(truth_snr, found, strict=True))
+            total.setdefault("missed", []).extend(_missed_kinds(series, result))
     print(text, flush=True)
+
+
+def _missed_kinds(series, result) -> list[str]:
+    """What came closest to each missed flaw of flaws.json, as a kind without numbers:
+    "nothing tracked", "an accepted flaw 3-10 mm off", or the refused track's reason."""
+    kinds = []
+    for row in evaluate_series(results_to_dict(result), series):
+        for miss in row.get("missed", []):
+            near = miss["nearest"]
+            if near is None:
+                kinds.append("nothing tracked")
+            elif near["what"].startswith("accepted"):
+                kinds.append("an accepted flaw 3-10 mm off")
+            else:  # "score 9.1 (< 14.0) and not one blob: ..." -> "score # (< #) and ..."
+                kinds.append(re.sub(r"\d+(\.\d+)?%?", "#", near["reason"].split(":")[0]))
+    return kinds
 
 
 def _summary(name, total):
@@ -137,6 +159,10 @@ def _summary(name, total):
               f"{sum(total['few_found'])}/{sum(total['few_truth'])}", flush=True)
     if "snr" in total:
         print(f"   by matched-filter SNR against the clutter: {_snr_bands(total['snr'])}",
+              flush=True)
+    if total.get("missed"):
+        kinds = Counter(total["missed"]).most_common()
+        print("   missed, what came closest: " + "; ".join(f"{n} {k}" for k, n in kinds),
               flush=True)
 
 

@@ -312,18 +312,16 @@ def _flaw_row(document, series, frames, truth, max_distance_mm) -> dict:
                    if not r["frames"] or set(r["frames"]) & set(frames)]
         t = np.array([r["position_mm"] for r in records]).reshape(-1, 3)
         s = evaluate_flaws(positions, t, max_distance_mm)
+        within = np.linalg.norm(positions[:, None] - t[None], axis=2) <= max_distance_mm
         # A reported flaw is also correct when its boxes match the ground truth: superimposed
         # series keep the real flaws of the original in ground_truth.txt, not in flaws.json.
-        near = (np.linalg.norm(positions[:, None] - t[None], axis=2) <= max_distance_mm
-                ).any(axis=1) if len(t) else np.zeros(len(positions), bool)
         correct = sum(bool(n) or _boxes_agree(document, flaw["id"], truth)
-                      for n, flaw in zip(near, flaws, strict=True))
+                      for n, flaw in zip(within.any(axis=1), flaws, strict=True))
         note = (f"3-D error of found flaws: max {max(s.errors_mm):.2f} mm, mean "
                 f"{np.mean(s.errors_mm):.2f} mm" if s.errors_mm else "")
-        found_by = (np.linalg.norm(positions[:, None] - t[None], axis=2) <= max_distance_mm
-                    ).any(axis=0) if len(positions) else np.zeros(len(t), bool)
-        missed = [_explain_3d(document, record, frames, max_distance_mm)
-                  for record, hit in zip(records, found_by, strict=True) if not hit]
+        tracked = _tracked(document)
+        missed = [_explain_3d(tracked, record, frames, max_distance_mm)
+                  for record, hit in zip(records, within.any(axis=0), strict=True) if not hit]
         return {"result": "tracked", "level": "flaws (3-D)", "truth": s.truth,
                 "found": s.found, "recall": s.recall, "output": s.flaws, "correct": correct,
                 "precision": correct / len(flaws) if flaws else float("nan"), "note": note,
@@ -331,7 +329,7 @@ def _flaw_row(document, series, frames, truth, max_distance_mm) -> dict:
     from .ground_truth import link_ground_truth
 
     physical = [p for p in link_ground_truth(series) if set(p.frames) & set(frames)]
-    found, missed = 0, []
+    found, missed, tracked = 0, [], _tracked(document)
     for number, p in enumerate(physical, start=1):
         hits = []
         for frame, centre in zip(p.frames, p.centres, strict=True):
@@ -345,7 +343,7 @@ def _flaw_row(document, series, frames, truth, max_distance_mm) -> dict:
         if bool(hits) and np.mean(hits) >= 0.5:
             found += 1
         else:
-            missed.append(_explain_boxes(document, series, number, p, frames))
+            missed.append(_explain_boxes(tracked, series, number, p, frames))
     correct = sum(_boxes_agree(document, flaw["id"], truth) for flaw in flaws)
     return {"result": "tracked", "level": "physical flaws", "truth": len(physical),
             "found": found, "recall": found / len(physical) if physical else float("nan"),
@@ -374,9 +372,9 @@ def _miss(flaw: str, frames, nearest: dict | None, distance: float, unit: str) -
              "reason": nearest["reason"]}}
 
 
-def _explain_3d(document: dict, record: dict, frames, max_distance_mm: float) -> dict:
-    """What came closest to a missed flaw of flaws.json (3-D distance, up to EXPLAIN_MM)."""
-    tracked = _tracked(document)
+def _explain_3d(tracked: list[dict], record: dict, frames, max_distance_mm: float) -> dict:
+    """What of ``tracked`` (:func:`_tracked`) came closest to a missed flaw of flaws.json
+    (3-D distance, up to EXPLAIN_MM)."""
     shown = set(record["frames"]) & set(frames) if record["frames"] else set(frames)
     if not tracked:
         return _miss(f"flaw {record['id']}", shown, None, np.nan, "mm")
@@ -388,13 +386,12 @@ def _explain_3d(document: dict, record: dict, frames, max_distance_mm: float) ->
                  "mm")
 
 
-def _explain_boxes(document: dict, series, number: int, physical, frames) -> dict:
-    """What came closest to a missed physical flaw of the ground-truth boxes: the median
-    distance of a candidate's projections to the flaw's box centres over the flaw's frames
-    (up to EXPLAIN_PX)."""
+def _explain_boxes(tracked: list[dict], series, number: int, physical, frames) -> dict:
+    """What of ``tracked`` (:func:`_tracked`) came closest to a missed physical flaw of the
+    ground-truth boxes: the median distance of a candidate's projections to the flaw's box
+    centres over the flaw's frames (up to EXPLAIN_PX)."""
     keep = np.isin(physical.frames, list(frames))
     shown, centres = physical.frames[keep], physical.centres[keep]
-    tracked = _tracked(document)
     if not tracked or not len(shown):
         return _miss(f"physical flaw {number}", shown, None, np.nan, "px")
     where = np.array([c["position_mm"] for c in tracked], dtype=np.float64)

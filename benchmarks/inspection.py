@@ -15,7 +15,8 @@ wheel sequences (36 frames, six 2-8 mm flaws; they declare their symmetry): box 
 level recall and precision, and the 3-D error of the found flaws (a true flaw is found
 within 3 mm), per series and summed over the seeds, with the missed flaws counted by what
 came closest to them (``epiray evaluate``'s lines: nothing tracked, an accepted flaw beyond
-3 mm, or a refused track by its reason). The true flaws are also counted by how
+3 mm, or a refused track by its reason), and how well the 3-D uncertainty each flaw reports
+(``position_sigma_mm``) describes its error. The true flaws are also counted by how
 detectable they are: the SNR a matched filter knowing each flaw's exact image would reach
 against the clutter the detector faces there (the frame's difference to its flaw-free
 reference from the symmetric copies, without the flaw), over all the frames the flaw is in.
@@ -52,6 +53,8 @@ from timing import best_time, run_timed
 REPEATS = 5
 FEW_VIEWS = 10  # a flaw in fewer frames entered or left the field at an end of the sequence
 SNR_BANDS = (50.0, 100.0)  # the true flaws' recall is also counted in these SNR bands
+# the found flaws' 3-D errors are counted by the depth sigma the inspection reports, mm
+SIGMA_Z_BANDS_MM = ((0.0, 0.5), (0.5, 1.0), (1.0, np.inf))
 PX_PER_MM = 4.2  # median magnification of C0001's flaws (and the simulated wheels'), px/mm
 SYMMETRIC = InspectionParameters(symmetry_order=5)
 FLAWS_PER_SERIES = 6
@@ -93,13 +96,14 @@ def _flaw_figures(series, result, truth_positions):
 
 
 def _row(name, series, result, truth_positions=None, frames=None, total=None,
-         truth_views=None, truth_snr=None):
+         truth_views=None, truth_snr=None, kinds=None):
     """Print one series' figures; add them to ``total`` (a dict of lists) when given.
 
     ``truth_views``: for each true flaw, the number of frames its ground truth lists; the
     totals then count flaws seen in fewer than ``FEW_VIEWS`` frames apart. ``truth_snr``:
     for each true flaw its matched-filter SNR (:func:`_detectability`); the totals then
-    count flaws by SNR band.
+    count flaws by SNR band. ``kinds``: each true flaw's kind ("pore", "shrinkage"), for
+    the calibration of the reported uncertainty (:func:`_uncertainty`).
     """
     frames = result.frames if frames is None else frames
     truth = {f: series.ground_truth(f) for f in frames}
@@ -126,6 +130,8 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
                 if truth_snr is not None:
                     total.setdefault("snr", []).extend(zip(truth_snr, found, strict=True))
             total.setdefault("missed", []).extend(_missed_kinds(series, result))
+            total.setdefault("uncertainty", []).extend(
+                _uncertainty(result, truth_positions, kinds))
     print(text, flush=True)
 
 
@@ -145,6 +151,49 @@ def _missed_kinds(series, result) -> list[str]:
     return kinds
 
 
+def _uncertainty(result, truth_positions, kinds=None) -> list[tuple]:
+    """For each found true flaw: ``(error (3,), position_sigma_mm (3,), kind)``, the error
+    of the nearest accepted flaw (within ``FLAW_DISTANCE_MM``) along X, Y, Z, mm, and the
+    standard deviations the inspection reports for it."""
+    truth = np.asarray(truth_positions, dtype=np.float64).reshape(-1, 3)
+    if not result.flaws or not len(truth):
+        return []
+    positions = np.array([f.position_mm for f in result.flaws])
+    sigmas = np.array([f.position_sigma_mm for f in result.flaws])
+    dist = np.linalg.norm(positions[:, None] - truth[None], axis=2)  # (flaws, truth)
+    nearest = dist.argmin(axis=0)
+    kinds = kinds if kinds is not None else ["flaw"] * len(truth)
+    return [(positions[i] - t, sigmas[i], kind)
+            for t, i, d, kind in zip(truth, nearest, dist.min(axis=0), kinds, strict=True)
+            if d <= FLAW_DISTANCE_MM and np.isfinite(sigmas[i]).all()]
+
+
+def _calibration(entries) -> list[str]:
+    """How well the reported ``position_sigma_mm`` describes the errors of
+    :func:`_uncertainty`'s entries: per kind of flaw and axis, the fraction of errors within
+    one and two sigmas (a Gaussian: 0.68 and 0.95); and the flaws within 1 mm of the truth
+    counted by their reported depth sigma."""
+    errors = np.array([e for e, _, _ in entries])
+    sigmas = np.array([s for _, s, _ in entries])
+    kinds = np.array([k for _, _, k in entries])
+    z = np.abs(errors) / sigmas
+    lines = []
+    for kind in sorted(set(kinds)):
+        of = kinds == kind
+        within = ", ".join(f"{axis} {(z[of, i] <= 1).mean():.2f} / {(z[of, i] <= 2).mean():.2f}"
+                           for i, axis in enumerate("XYZ"))
+        lines.append(f"position_sigma_mm, {kind} ({of.sum()} found): errors within 1 / 2 "
+                     f"sigma {within}")
+    close = np.linalg.norm(errors, axis=1) <= 1.0
+    bands = []
+    for low, high in SIGMA_Z_BANDS_MM:
+        band = (sigmas[:, 2] >= low) & (sigmas[:, 2] < high)
+        name = f">= {low:g}" if high == np.inf else f"{low:g}-{high:g}"
+        bands.append(f"{name} mm {close[band].sum()}/{band.sum()}")
+    lines.append("found flaws within 1 mm, by their reported depth sigma: " + ", ".join(bands))
+    return lines
+
+
 def _summary(name, total):
     if not total:
         return
@@ -160,6 +209,9 @@ def _summary(name, total):
     if "snr" in total:
         print(f"   by matched-filter SNR against the clutter: {_snr_bands(total['snr'])}",
               flush=True)
+    if total.get("uncertainty"):
+        for line in _calibration(total["uncertainty"]):
+            print("   " + line, flush=True)
     if total.get("missed"):
         kinds = Counter(total["missed"]).most_common()
         print("   missed, what came closest: " + "; ".join(f"{n} {k}" for k, n in kinds),
@@ -311,7 +363,8 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -
                 for name, params in (("", None), (", symmetry 5", SYMMETRIC)):
                     result, _, _ = inspect_series(sup, params)
                     _row(f"superimposed seed {seed}{name}", sup, result, truth,
-                         total=totals[name], truth_views=views, truth_snr=snr)
+                         total=totals[name], truth_views=views, truth_snr=snr,
+                         kinds=[r["kind"] for r in records])
             for name, total in totals.items():
                 _summary(f"superimposed{name}", total)
         total: dict = {}
@@ -326,7 +379,7 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -
             truth, views = _truth(records)
             snr = _simulated_detectability(sim, records, seed)
             _row(f"simulated seed {seed}", sim, result, truth, total=total, truth_views=views,
-                 truth_snr=snr)
+                 truth_snr=snr, kinds=[r["kind"] for r in records])
         _summary("simulated", total)
 
 

@@ -162,9 +162,15 @@ def test_simulated_half_turn_meets_the_targets(wheel_36):
     assert boxes.recall >= 0.95 and boxes.precision >= 0.95
     assert sum(e <= 1.0 for e in scores.errors_mm) >= 5 and max(scores.errors_mm) < 1.8
     # Each flaw reports its uncertainty: depth (Z) is the weak direction, by a few tenths of
-    # a millimetre to a couple of millimetres.
+    # a millimetre to a couple of millimetres, and it describes the depth error. Measured
+    # (seed 0): sigma_z 0.16-2.29 mm, every |error_z| under 1.05 sigma_z. Across the beam
+    # the sigmas (0.02-0.26 mm) leave out the bias of the rim pore and the shrinkage cluster
+    # (up to 5 sigma); on 104 series 96 % of the pores' depth errors are within 2 sigma_z.
     sigma_z = np.array([f.position_sigma_mm[2] for f in result.flaws])
     assert np.all(sigma_z > 0) and np.all(sigma_z < 3.0)
+    nearest = np.linalg.norm(found[:, None] - truth[None], axis=2).argmin(axis=0)
+    error_z = np.abs(found[nearest, 2] - truth[:, 2])
+    assert np.all(error_z <= 2.0 * sigma_z[nearest])
 
 
 # -- C0001 with superimposed flaws ------------------------------------------------------------

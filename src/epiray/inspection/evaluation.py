@@ -320,7 +320,7 @@ def _flaw_row(document, series, frames, truth, max_distance_mm) -> dict:
         note = (f"3-D error of found flaws: max {max(s.errors_mm):.2f} mm, mean "
                 f"{np.mean(s.errors_mm):.2f} mm" if s.errors_mm else "")
         tracked = _tracked(document)
-        missed = [_explain_3d(tracked, record, frames, max_distance_mm)
+        missed = [_explain_3d(*tracked, record, frames, max_distance_mm)
                   for record, hit in zip(records, within.any(axis=0), strict=True) if not hit]
         return {"result": "tracked", "level": "flaws (3-D)", "truth": s.truth,
                 "found": s.found, "recall": s.recall, "output": s.flaws, "correct": correct,
@@ -343,7 +343,7 @@ def _flaw_row(document, series, frames, truth, max_distance_mm) -> dict:
         if bool(hits) and np.mean(hits) >= 0.5:
             found += 1
         else:
-            missed.append(_explain_boxes(tracked, series, number, p, frames))
+            missed.append(_explain_boxes(*tracked, series, number, p, frames))
     correct = sum(_boxes_agree(document, flaw["id"], truth) for flaw in flaws)
     return {"result": "tracked", "level": "physical flaws", "truth": len(physical),
             "found": found, "recall": found / len(physical) if physical else float("nan"),
@@ -353,14 +353,16 @@ def _flaw_row(document, series, frames, truth, max_distance_mm) -> dict:
             "missed": missed}
 
 
-def _tracked(document: dict) -> list[dict]:
+def _tracked(document: dict) -> tuple[list[dict], np.ndarray]:
     """The accepted flaws and the refused tracks of a results document, as candidates that
-    a missed flaw may have come closest to: ``what``, ``position_mm``, ``frames``, ``score``
-    and ``reason``."""
-    return ([{"what": f"accepted flaw {f['id']}", "position_mm": f["position_mm"],
-              "frames": f["frames"], "score": f.get("score"), "reason": ""}
-             for f in document.get("flaws", [])]
-            + [{"what": "refused track", **t} for t in document.get("refused", [])])
+    a missed flaw may have come closest to (``what``, ``position_mm``, ``frames``, ``score``
+    and ``reason``), and their positions (N, 3), mm."""
+    candidates = ([{"what": f"accepted flaw {f['id']}", "position_mm": f["position_mm"],
+                    "frames": f["frames"], "score": f.get("score"), "reason": ""}
+                   for f in document.get("flaws", [])]
+                  + [{"what": "refused track", **t} for t in document.get("refused", [])])
+    positions = np.array([c["position_mm"] for c in candidates], dtype=np.float64)
+    return candidates, positions.reshape(-1, 3)
 
 
 def _miss(flaw: str, frames, nearest: dict | None, distance: float, unit: str) -> dict:
@@ -372,13 +374,13 @@ def _miss(flaw: str, frames, nearest: dict | None, distance: float, unit: str) -
              "reason": nearest["reason"]}}
 
 
-def _explain_3d(tracked: list[dict], record: dict, frames, max_distance_mm: float) -> dict:
-    """What of ``tracked`` (:func:`_tracked`) came closest to a missed flaw of flaws.json
-    (3-D distance, up to EXPLAIN_MM)."""
+def _explain_3d(tracked: list[dict], where: np.ndarray, record: dict, frames,
+                max_distance_mm: float) -> dict:
+    """What of ``tracked``, at ``where`` (:func:`_tracked`), came closest to a missed flaw
+    of flaws.json (3-D distance, up to EXPLAIN_MM)."""
     shown = set(record["frames"]) & set(frames) if record["frames"] else set(frames)
     if not tracked:
         return _miss(f"flaw {record['id']}", shown, None, np.nan, "mm")
-    where = np.array([c["position_mm"] for c in tracked], dtype=np.float64)
     distance = np.linalg.norm(where - np.asarray(record["position_mm"]), axis=1)
     k = int(np.argmin(distance))
     near = distance[k] <= max(EXPLAIN_MM, max_distance_mm)
@@ -386,15 +388,15 @@ def _explain_3d(tracked: list[dict], record: dict, frames, max_distance_mm: floa
                  "mm")
 
 
-def _explain_boxes(tracked: list[dict], series, number: int, physical, frames) -> dict:
-    """What of ``tracked`` (:func:`_tracked`) came closest to a missed physical flaw of the
-    ground-truth boxes: the median distance of a candidate's projections to the flaw's box
-    centres over the flaw's frames (up to EXPLAIN_PX)."""
+def _explain_boxes(tracked: list[dict], where: np.ndarray, series, number: int, physical,
+                   frames) -> dict:
+    """What of ``tracked``, at ``where`` (:func:`_tracked`), came closest to a missed
+    physical flaw of the ground-truth boxes: the median distance of a candidate's
+    projections to the flaw's box centres over the flaw's frames (up to EXPLAIN_PX)."""
     keep = np.isin(physical.frames, list(frames))
     shown, centres = physical.frames[keep], physical.centres[keep]
     if not tracked or not len(shown):
         return _miss(f"physical flaw {number}", shown, None, np.nan, "px")
-    where = np.array([c["position_mm"] for c in tracked], dtype=np.float64)
     pixels = np.stack([series.model.project(where, series.pose(int(f)), on_invalid="nan")
                        for f in shown])  # (frames, candidates, 2)
     with np.errstate(invalid="ignore"):

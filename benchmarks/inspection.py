@@ -13,7 +13,8 @@ Prints the best of a few repetitions (the machine is shared).
 superimposed flaws (six 2-6 mm flaws each, without and with the symmetry) and simulated
 wheel sequences (36 frames, six 2-8 mm flaws; they declare their symmetry): box and flaw
 level recall and precision, and the 3-D error of the found flaws (a true flaw is found
-within 3 mm), per series and summed over the seeds, with the missed flaws counted by what
+within 3 mm), per series and summed over the seeds (also by kind of flaw, pores and
+shrinkage clusters), with the missed flaws counted by what
 came closest to them (``epiray evaluate``'s lines: nothing tracked, an accepted flaw beyond
 3 mm, or a refused track by its reason), and how well the 3-D uncertainty each flaw reports
 (``position_sigma_mm``) describes its error. The true flaws are also counted by how
@@ -129,10 +130,22 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
                     total.setdefault(key, []).append(int(value))
                 if truth_snr is not None:
                     total.setdefault("snr", []).extend(zip(truth_snr, found, strict=True))
+            if kinds is not None:
+                total.setdefault("by_kind", []).extend(
+                    zip(kinds, found, _truth_errors(result, truth_positions), strict=True))
             total.setdefault("missed", []).extend(_missed_kinds(series, result))
             total.setdefault("uncertainty", []).extend(
                 _uncertainty(result, truth_positions, kinds))
     print(text, flush=True)
+
+
+def _truth_errors(result, truth_positions) -> np.ndarray:
+    """For each true flaw, the distance to the nearest accepted flaw (inf: none), mm, (F,)."""
+    truth = np.asarray(truth_positions, dtype=np.float64).reshape(-1, 3)
+    positions = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
+    if not len(positions):
+        return np.full(len(truth), np.inf)
+    return np.linalg.norm(positions[:, None] - truth[None], axis=2).min(axis=0)
 
 
 def _missed_kinds(series, result) -> list[str]:
@@ -209,6 +222,14 @@ def _summary(name, total):
     if "snr" in total:
         print(f"   by matched-filter SNR against the clutter: {_snr_bands(total['snr'])}",
               flush=True)
+    if total.get("by_kind"):
+        kinds = np.array([k for k, _, _ in total["by_kind"]])
+        found = np.array([f for _, f, _ in total["by_kind"]], dtype=bool)
+        close = np.array([e <= 1.0 for _, _, e in total["by_kind"]]) & found
+        print("   by kind: " + "; ".join(
+            f"{kind} {found[kinds == kind].sum()}/{(kinds == kind).sum()} found "
+            f"({found[kinds == kind].mean():.3f}), {close[kinds == kind].sum()} within 1 mm"
+            for kind in sorted(set(kinds))), flush=True)
     if total.get("uncertainty"):
         for line in _calibration(total["uncertainty"]):
             print("   " + line, flush=True)

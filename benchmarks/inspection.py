@@ -80,20 +80,22 @@ def _synthetic_series(folder: Path) -> Path:
 
 
 def _flaw_figures(series, result, truth_positions):
-    """Flaw-level scores, the number of correct accepted flaws, and whether each true flaw
-    is found (bool (F,))."""
+    """Flaw-level scores, the number of correct accepted flaws, whether each true flaw is
+    found (bool (F,)) and its distance to the nearest accepted flaw (mm (F,), inf: none)."""
     from epiray.inspection.evaluation import box_matches, evaluate_flaws
 
     positions = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
-    scores = evaluate_flaws(positions, truth_positions)
-    near = np.linalg.norm(positions[:, None] - np.asarray(truth_positions).reshape(-1, 3)[None],
-                          axis=2) <= FLAW_DISTANCE_MM  # (flaws, truth), as evaluate_flaws
+    truth = np.asarray(truth_positions, dtype=np.float64).reshape(-1, 3)
+    scores = evaluate_flaws(positions, truth)
+    distance = np.linalg.norm(positions[:, None] - truth[None], axis=2)  # (flaws, truth)
+    near = distance <= FLAW_DISTANCE_MM  # as evaluate_flaws
     correct = 0  # near a true flaw, or following ground-truth boxes (real flaws of C0001)
     for flaw, close in zip(result.flaws, near, strict=True):
         hits = [box_matches(b[None], series.ground_truth(f)).any()
                 for f, b in zip(flaw.frames, flaw.boxes, strict=True)]
         correct += bool(close.any() or np.mean(hits) >= 0.5)
-    return scores, correct, near.any(axis=0)
+    nearest = distance.min(axis=0) if len(positions) else np.full(len(truth), np.inf)
+    return scores, correct, near.any(axis=0), nearest
 
 
 def _row(name, series, result, truth_positions=None, frames=None, total=None,
@@ -111,7 +113,7 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
     b = evaluate_boxes(result.detections, truth, frames)
     text = f"{name:22s} boxes R {b.recall:.3f} P {b.precision:.3f}"
     if truth_positions is not None:
-        s, correct, found = _flaw_figures(series, result, truth_positions)
+        s, correct, found, nearest = _flaw_figures(series, result, truth_positions)
         e = np.array(s.errors_mm)
         text += (f" | flaws found {s.found}/{s.truth}, correct {correct}/{len(result.flaws)}"
                  f" | 3-D error mean {e.mean() if e.size else np.nan:.2f} max "
@@ -132,20 +134,11 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
                     total.setdefault("snr", []).extend(zip(truth_snr, found, strict=True))
             if kinds is not None:
                 total.setdefault("by_kind", []).extend(
-                    zip(kinds, found, _truth_errors(result, truth_positions), strict=True))
+                    zip(kinds, found, nearest, strict=True))
             total.setdefault("missed", []).extend(_missed_kinds(series, result))
             total.setdefault("uncertainty", []).extend(
                 _uncertainty(result, truth_positions, kinds))
     print(text, flush=True)
-
-
-def _truth_errors(result, truth_positions) -> np.ndarray:
-    """For each true flaw, the distance to the nearest accepted flaw (inf: none), mm, (F,)."""
-    truth = np.asarray(truth_positions, dtype=np.float64).reshape(-1, 3)
-    positions = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
-    if not len(positions):
-        return np.full(len(truth), np.inf)
-    return np.linalg.norm(positions[:, None] - truth[None], axis=2).min(axis=0)
 
 
 def _missed_kinds(series, result) -> list[str]:

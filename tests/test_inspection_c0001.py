@@ -100,3 +100,16 @@ def test_with_the_five_spokes_declared(c0001):
     # not in the ground truth, is tracked through 21 views.
     assert s.recall >= 0.95 and s.precision >= 0.95
     _assert_each_physical_flaw_found_once(c0001, result)
+
+
+def test_with_the_five_spokes_declared_on_the_even_frames(c0001):
+    # 10 degree steps: a view weighs twice as much, and five views of a residue of the part
+    # reach the score of a flaw; tracks that short must also look like one blob.
+    frames = [f for f in c0001.frames if not f % 2]
+    result, _, _ = inspect_series(c0001, InspectionParameters(symmetry_order=5), frames=frames)
+    s = evaluate_boxes(result.detections, {f: c0001.ground_truth(f) for f in frames}, frames)
+    # Measured 0.980 / 1.000; 0.980 / 0.787 with weak_max_views 0.
+    assert s.recall >= 0.95 and s.precision >= 0.95
+    refused = [t for t in result.refused() if t.reason.startswith("seen in 5 views")
+               and np.linalg.norm(t.position - [-122.0, 84.0, -46.0]) < 6.0]
+    assert len(refused) == 2 and all("not one blob" in t.reason for t in refused)

@@ -238,6 +238,15 @@ def test_weak_tracks_are_kept_only_when_their_detections_look_like_one_blob():
     # Noise only: nothing brighter than its ring.
     noise = judged(_difference_images(n, (60, 80), centre, (3.0, 3.0), 0.0, 3))
     assert not noise.accepted and noise.features["relative_contrast"] < 0.01
+    # A strong track in as few views as weak_max_views is judged the same way, and says why.
+    short = Track(np.zeros(3), np.arange(params.weak_max_views),
+                  np.tile(centre, (params.weak_max_views, 1)),
+                  np.full(params.weak_max_views, 3.9), np.zeros(params.weak_max_views),
+                  params.background_min_score + 4.0, True)
+    _weak_track_test(short, _difference_images(params.weak_max_views, (60, 80), centre,
+                                               (12.0, 1.5), 4.0, 4), params)
+    assert not short.accepted
+    assert short.reason.startswith(f"seen in {params.weak_max_views} views")
     # Without images there is nothing to judge the shape on: a weak track stays rejected.
     assert not judged(None).accepted
 

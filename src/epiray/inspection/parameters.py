@@ -16,7 +16,9 @@ measured on 70-73, generated after it was written; ``ghost_min_contrast_ratio`` 
 the ghost candidates of all of those and measured on 80-85; ``background_min_score`` and
 ``weak_score`` (with the evidence tail extrapolated against references, see
 :mod:`epiray.inspection.potential`) were set on C0001 and all of those seeds and measured
-on 90-97, generated before (see ``benchmarks/inspection.py`` and the notes of issue 5).
+on 90-97, generated before; ``weak_max_views`` was set on C0001's even frames with the
+symmetry declared, checked on all of those seeds and measured on 100-107, generated
+before it (see ``benchmarks/inspection.py`` and the notes of issue 5).
 """
 
 from __future__ import annotations
@@ -230,6 +232,13 @@ class InspectionParameters:
     weak_min_contrast : float
         Smallest median relative contrast of its detections to their 7-11 px ring in the
         difference (flaws: 0.01-0.13; residues of the part: mostly 0).
+    weak_max_views : int
+        With references from copy views, a track seen in at most this many views must look
+        like one blob too, whatever its score: views 10 degrees apart weigh twice as much
+        (:func:`~epiray.inspection.tracking.view_weights`), and five of them can give a
+        residue of the part the score of a flaw (C0001's even frames: two 5-view tracks
+        near (-122, 84, -46) mm scoring 17-19, elongation 1.5-1.8). 0: the score alone
+        decides.
     """
 
     dark_fraction: float = 0.06
@@ -284,6 +293,7 @@ class InspectionParameters:
     weak_score: float = 7.0
     weak_max_elongation: float = 1.5
     weak_min_contrast: float = 0.01
+    weak_max_views: int = 5
 
     @property
     def outlier_px(self) -> float:

@@ -10,8 +10,9 @@ its rough detections. Here, in order, it is
    centres fit no point (``max_final_rms_px``; against references ``max_final_median_px``,
    dropping the views whose fit failed);
 3. against references, when it scores from ``weak_score`` up to ``background_min_score``
-   (a flaw seen in only five to nine views, at an end of the sequence), kept only if its
-   detections look like one round blob brighter than its ring;
+   (a flaw seen in only five to nine views, at an end of the sequence) or is seen in at
+   most ``weak_max_views`` views, kept only if its detections look like one round blob
+   brighter than its ring;
 4. with the raw images and the mean references, fitted again on the raw images, and its
    point fitted to all its views' windows at once (:mod:`epiray.inspection.multiview_fit`);
 5. last, against references, dropped as the ghost of a stronger flaw that is still
@@ -104,7 +105,9 @@ def verify_tracks(views: ViewSet, frames: Sequence[FrameEvidence], tracks: Seque
                 track.pixels = fit_blob_centres([images[k] for k in track.views],
                                                 track.pixels, sigma, window)
             _final_point(views, track, params, with_references)
-            if track.accepted and track.score < params.min_score_for(with_references):
+            if track.accepted and (track.score < params.min_score_for(with_references)
+                                   or (with_references
+                                       and len(track.views) <= params.weak_max_views)):
                 _weak_track_test(track, images, params, with_references)
             if (track.accepted and params.reference_centres and raw_images is not None
                     and mean_references is not None):
@@ -243,8 +246,8 @@ def joint_point(views: ViewSet, raw_images: Sequence[np.ndarray],
 def _weak_track_test(track: Track, images: Sequence[np.ndarray] | None,
                      params: InspectionParameters, with_references: bool = True) -> None:
     """Accept a track scoring under the score it needs
-    (:meth:`~epiray.inspection.parameters.InspectionParameters.min_score_for`) only if its
-    detections look like one blob.
+    (:meth:`~epiray.inspection.parameters.InspectionParameters.min_score_for`), or seen in
+    at most ``weak_max_views`` views, only if its detections look like one blob.
 
     Its regions in the difference images (``images``) must be round (median elongation at
     most ``weak_max_elongation``) and brighter than their ring (median relative contrast at
@@ -252,9 +255,13 @@ def _weak_track_test(track: Track, images: Sequence[np.ndarray] | None,
     the references leave of the part's edges is not.
     """
     needed = params.min_score_for(with_references)
+    weak = track.score < needed
+    why = (f"score {track.score:.1f} (< {needed})" if weak else
+           f"seen in {len(track.views)} views (<= {params.weak_max_views})")
     if images is None:
-        track.accepted = False
-        track.reason = f"score {track.score:.1f} (< {needed})"
+        if weak:
+            track.accepted = False
+            track.reason = why
         return
     regions = [region_features(images[k], x[None]) for k, x in
                zip(track.views, track.pixels, strict=True)]
@@ -263,8 +270,8 @@ def _weak_track_test(track: Track, images: Sequence[np.ndarray] | None,
     track.features.update(elongation=elongation, relative_contrast=contrast)
     if elongation > params.weak_max_elongation or contrast < params.weak_min_contrast:
         track.accepted = False
-        track.reason = (f"score {track.score:.1f} (< {needed}) and not one blob: "
-                        f"elongation {elongation:.2f}, contrast {contrast:.3f}")
+        track.reason = (f"{why} and not one blob: elongation {elongation:.2f}, "
+                        f"contrast {contrast:.3f}")
 
 
 def _final_point(views: ViewSet, track: Track, params: InspectionParameters,

@@ -8,7 +8,8 @@ of N = 9, 18, 36 and 72 consecutive frames, each inspected on its own, so that e
 covers the same frames: with a cost linear in the frames, the summed cost is the same for
 every N. Once without references and once with the wheel's five-fold symmetry (each view
 against its copies, the views a whole number of spokes away: a 9-frame window holds none,
-a full turn up to four per view; the table counts them). Then it inspects the first 36
+a full turn up to four per view; the table counts them), each followed by the whole turn's
+flaws against the simulation's truth. Then it inspects the first 36
 frames with 15 to 240 seeds per frame (``seeds_per_frame``, the candidates each frame offers
 the epipolar matching; 60 by default). Each run is the best of a few on one thread (the
 per-frame stages spread over the cores otherwise), with its stages and the count of what

@@ -57,8 +57,10 @@ def _sequence(folder: Path) -> Path:
     return out
 
 
-def _measure(series, params: InspectionParameters, frames: list[int], repeats: int) -> dict:
-    """Best total time of ``repeats`` runs on ``frames``, that run's stage times and counts."""
+def _measure(series, params: InspectionParameters, frames: list[int], repeats: int
+             ) -> tuple[dict, object]:
+    """Best total time of ``repeats`` runs on ``frames``, that run's stage times and counts;
+    and that run's InspectionResult."""
     best, result = np.inf, None
     for _ in range(repeats):
         start = time.perf_counter()
@@ -68,31 +70,35 @@ def _measure(series, params: InspectionParameters, frames: list[int], repeats: i
             best, result = elapsed, run
     copies = copy_views([series.pose(f) for f in frames], params.symmetry_order,
                         params.copy_offset_deg) if params.symmetry_order > 1 else [[]]
-    return {"total": best, **{s: result.timings.get(s, 0.0) for s in STAGES},
-            "copies": sum(len(c) for c in copies),
-            "seeds": sum(min(len(e.peaks), params.seeds_per_frame)
-                         for e in result.evidence.values()),
-            "hypotheses": result.hypotheses,
-            "refined": sum(len(t.views) >= 2 for t in result.tracks),
-            "flaws": len(result.flaws)}
+    row = {"total": best, **{s: result.timings.get(s, 0.0) for s in STAGES},
+           "copies": sum(len(c) for c in copies),
+           "seeds": sum(min(len(e.peaks), params.seeds_per_frame)
+                        for e in result.evidence.values()),
+           "hypotheses": result.hypotheses,
+           "refined": sum(len(t.views) >= 2 for t in result.tracks),
+           "flaws": len(result.flaws)}
+    return row, result
 
 
-def _windows(series, params: InspectionParameters, size: int, repeats: int) -> dict:
+def _windows(series, params: InspectionParameters, size: int, repeats: int
+             ) -> tuple[dict, list]:
     """The turn cut into consecutive windows of ``size`` frames, each inspected on its own:
-    times and counts summed over the windows (the same frames for every size)."""
+    times and counts summed over the windows (the same frames for every size), and each
+    window's InspectionResult."""
     frames = series.frames
-    rows = [_measure(series, params, frames[i:i + size], repeats)
-            for i in range(0, len(frames) - size + 1, size)]
-    return {key: sum(row[key] for row in rows) for key in rows[0]} | {"windows": len(rows)}
+    rows, results = zip(*(_measure(series, params, frames[i:i + size], repeats)
+                          for i in range(0, len(frames) - size + 1, size)), strict=True)
+    summed = {key: sum(row[key] for row in rows) for key in rows[0]}
+    return summed | {"windows": len(rows)}, list(results)
 
 
-def _flaw_line(series, params: InspectionParameters) -> str:
-    """The whole turn inspected at once, against the simulation's truth (flaws.json)."""
+def _flaw_line(series, result) -> str:
+    """The whole turn inspected at once (its InspectionResult), against the simulation's
+    truth (flaws.json)."""
     from epiray.inspection.evaluation import FLAW_DISTANCE_MM, evaluate_flaws
     from epiray.io.flaws import read_flaws
 
     truth = np.array([r["position_mm"] for r in read_flaws(series.path / "flaws.json")])
-    result, _, _ = inspect_series(series, params)
     found = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
     s = evaluate_flaws(found, truth)
     errors = np.array(s.errors_mm)
@@ -141,12 +147,14 @@ def main() -> None:
               f"{FLAWS} flaws; one thread, best of {args.repeats} per run")
         for name, params in (("no references (symmetry not used)", NO_SYMMETRY),
                              ("symmetric references (order 5)", SYMMETRY)):
-            rows = [_windows(series, params, size, args.repeats) for size in FRAME_COUNTS]
+            rows, results = zip(*(_windows(series, params, size, args.repeats)
+                                  for size in FRAME_COUNTS), strict=True)
             _table(f"{name}: the turn in windows of N frames, summed", "frames N",
-                   FRAME_COUNTS, rows, [n] * len(rows))
-            print(_flaw_line(series, params))
+                   FRAME_COUNTS, list(rows), [n] * len(rows))
+            (whole,) = results[-1]  # the last window size is the whole turn
+            print(_flaw_line(series, whole))
         rows = [_measure(series, replace(NO_SYMMETRY, seeds_per_frame=k),
-                         series.frames[:36], args.repeats) for k in SEED_COUNTS]
+                         series.frames[:36], args.repeats)[0] for k in SEED_COUNTS]
         _table("no references, the first 36 frames: K seeds per frame", "seeds K",
                SEED_COUNTS, rows, [36] * len(rows))
 

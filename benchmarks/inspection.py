@@ -81,7 +81,7 @@ def _synthetic_series(folder: Path) -> Path:
 
 def _flaw_figures(series, result, truth_positions):
     """Flaw-level scores, the number of correct accepted flaws, whether each true flaw is
-    found (bool (F,)) and its distance to the nearest accepted flaw (mm (F,), inf: none)."""
+    found (bool (F,)) and the accepted flaws' distances to the true ones (mm, (N, F))."""
     from epiray.inspection.evaluation import box_matches, evaluate_flaws
 
     positions = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
@@ -94,8 +94,7 @@ def _flaw_figures(series, result, truth_positions):
         hits = [box_matches(b[None], series.ground_truth(f)).any()
                 for f, b in zip(flaw.frames, flaw.boxes, strict=True)]
         correct += bool(close.any() or np.mean(hits) >= 0.5)
-    nearest = distance.min(axis=0) if len(positions) else np.full(len(truth), np.inf)
-    return scores, correct, near.any(axis=0), nearest
+    return scores, correct, near.any(axis=0), distance
 
 
 def _row(name, series, result, truth_positions=None, frames=None, total=None,
@@ -113,7 +112,7 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
     b = evaluate_boxes(result.detections, truth, frames)
     text = f"{name:22s} boxes R {b.recall:.3f} P {b.precision:.3f}"
     if truth_positions is not None:
-        s, correct, found, nearest = _flaw_figures(series, result, truth_positions)
+        s, correct, found, distance = _flaw_figures(series, result, truth_positions)
         e = np.array(s.errors_mm)
         text += (f" | flaws found {s.found}/{s.truth}, correct {correct}/{len(result.flaws)}"
                  f" | 3-D error mean {e.mean() if e.size else np.nan:.2f} max "
@@ -133,11 +132,13 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
                 if truth_snr is not None:
                     total.setdefault("snr", []).extend(zip(truth_snr, found, strict=True))
             if kinds is not None:
+                nearest = (distance.min(axis=0) if len(distance)
+                           else np.full(distance.shape[1], np.inf))
                 total.setdefault("by_kind", []).extend(
                     zip(kinds, found, nearest, strict=True))
             total.setdefault("missed", []).extend(_missed_kinds(series, result))
             total.setdefault("uncertainty", []).extend(
-                _uncertainty(result, truth_positions, kinds))
+                _uncertainty(result, truth_positions, distance, kinds))
     print(text, flush=True)
 
 
@@ -157,16 +158,16 @@ def _missed_kinds(series, result) -> list[str]:
     return kinds
 
 
-def _uncertainty(result, truth_positions, kinds=None) -> list[tuple]:
+def _uncertainty(result, truth_positions, dist, kinds=None) -> list[tuple]:
     """For each found true flaw: ``(error (3,), position_sigma_mm (3,), kind)``, the error
     of the nearest accepted flaw (within ``FLAW_DISTANCE_MM``) along X, Y, Z, mm, and the
-    standard deviations the inspection reports for it."""
+    standard deviations the inspection reports for it. ``dist``: the accepted flaws'
+    distances to the true ones, (flaws, truth) mm (:func:`_flaw_figures`)."""
     truth = np.asarray(truth_positions, dtype=np.float64).reshape(-1, 3)
     if not result.flaws or not len(truth):
         return []
     positions = np.array([f.position_mm for f in result.flaws])
     sigmas = np.array([f.position_sigma_mm for f in result.flaws])
-    dist = np.linalg.norm(positions[:, None] - truth[None], axis=2)  # (flaws, truth)
     nearest = dist.argmin(axis=0)
     kinds = kinds if kinds is not None else ["flaw"] * len(truth)
     return [(positions[i] - t, sigmas[i], kind)

@@ -32,8 +32,9 @@ def blob(image: np.ndarray, centre, amplitude: float, sigma: float) -> None:
 
 def synthetic_sequence(n_frames: int = 12, *, seed: int = 0, amplitude: float = 10.0,
                        false_blobs: int = 3, noise: float = 1.5, points=TRUE_POINTS,
-                       first_deg: float = 35.0):
-    """Images (uint8), poses, model and the true 3-D points of a synthetic sequence.
+                       first_deg: float = 35.0, step_deg: float = 5.0):
+    """Images (uint8), poses, model and the true 3-D points of a synthetic sequence
+    (rotation in ``step_deg`` steps).
 
     Returns
     -------
@@ -50,7 +51,7 @@ def synthetic_sequence(n_frames: int = 12, *, seed: int = 0, amplitude: float = 
     base[(xx - 384) ** 2 + (yy - 286) ** 2 > 370 ** 2] = 12.0  # outside the field
     base[450:, 600:] = 200.0  # an open window (no material)
     images, poses, truth = {}, {}, {}
-    for k, pose in enumerate(synthetic_poses(n_frames, first_deg), start=1):
+    for k, pose in enumerate(synthetic_poses(n_frames, first_deg, step_deg), start=1):
         image = base.copy()
         centres = model.project(points, pose, on_invalid="nan")
         inside = np.isfinite(centres).all(axis=1)

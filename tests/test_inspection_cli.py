@@ -21,8 +21,9 @@ from epiray.io.results import detections_by_frame, read_results, write_results
 from inspection_synth import TRUE_POINTS, synthetic_sequence
 
 
-def _write_series(folder, n_frames=8):
-    images, poses, model, truth = synthetic_sequence(n_frames=n_frames, seed=11)
+def _write_series(folder, n_frames=8, step_deg=5.0):
+    images, poses, model, truth = synthetic_sequence(n_frames=n_frames, seed=11,
+                                                     step_deg=step_deg)
     folder.mkdir()
     for frame, image in images.items():
         write_image(folder / f"T0001_{frame:04d}.png", image)
@@ -154,6 +155,21 @@ def test_too_few_frames_is_an_error(tmp_path, capsys):
     (folder / "T0001_0002.png").write_bytes(b"broken")
     code, _, stderr = run_cli(["inspect", folder, "-o", tmp_path / "r.json"], capsys)
     assert code == 2 and "fewer than two readable frames" in stderr
+
+
+def test_views_further_apart_than_the_parameters_are_paired_with_a_warning(tmp_path, capsys):
+    folder = _write_series(tmp_path / "T0001", step_deg=15.0)
+    out = tmp_path / "results.json"
+    code, _, stderr = run_cli(["inspect", folder, "-o", out], capsys)
+    assert code == 0, stderr
+    assert "warning" in stderr and "paired up to 16.5 deg" in stderr
+    doc = read_results(out)
+    assert doc["parameters"]["pair_angle_deg"] == pytest.approx(16.5)
+    assert len(doc["flaws"]) == 2  # the two flaws seen in at least five of the eight views
+    code, _, stderr = run_cli(["inspect", _write_series(tmp_path / "T0002"), "-o", out],
+                              capsys)
+    assert code == 0 and "paired up to" not in stderr  # 5 degree steps: as configured
+    assert read_results(out)["parameters"]["pair_angle_deg"] == 11.0
 
 
 def test_frames_option_and_bad_volume(series_dir, tmp_path, capsys):

@@ -99,6 +99,20 @@ def test_tracking_finds_the_flaws_and_drops_single_view_blobs(sequence, inspecte
     assert all(f.reprojection_rms_px < 0.5 for f in inspected.flaws)
 
 
+def test_views_15_degrees_apart_are_still_paired():
+    # No two of these views lie within the 11 degrees set for 5 and 10 degree steps: the
+    # pairing angle follows the sequence's step, and the flaws seen in at least five views
+    # are found where they are.
+    images, poses, model, truth = synthetic_sequence(8, step_deg=15.0)
+    result = inspect_sequence(images, poses, model, C0001_VOLUME)
+    assert result.parameters.pair_angle_deg == pytest.approx(16.5)
+    positions = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
+    error = np.linalg.norm(positions[:, None] - TRUE_POINTS[None], axis=2).min(axis=0)
+    assert len(result.flaws) == 2
+    assert np.sort(error)[:2].max() < 0.5  # mm
+    assert evaluate_boxes(result.detections, truth).precision > 0.9
+
+
 def test_gaps_of_missed_detections_are_tolerated_and_predicted():
     # Frame 6 without the flaws' blobs (hidden, say): the tracks bridge the gap, and the
     # flaws get their predicted boxes there, at the projections of their points.

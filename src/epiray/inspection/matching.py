@@ -20,6 +20,40 @@ from ..geometry.model import ProjectionModel
 from ..geometry.pose import Pose
 from .views import ViewSet
 
+PAIR_STEP_MARGIN = 1.1  # a coarse sequence pairs views up to this many times its step
+
+
+def pairing_angle(angles: np.ndarray, pair_angle_deg: float) -> float:
+    """The rotation up to which seeds of two views are paired, degrees.
+
+    ``pair_angle_deg``; where the median rotation between consecutive views exceeds it,
+    ``PAIR_STEP_MARGIN`` times that step instead: in a sequence of 15 degree steps no two
+    views lie within the 11 degrees set for 5 and 10 degree steps, and nothing would be
+    matched.
+
+    Parameters
+    ----------
+    angles : ndarray, (F, F)
+        Rotation between every two views, degrees (:func:`rotation_angles`), in frame order.
+    pair_angle_deg : float
+        The configured pairing angle, degrees.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> steps = np.abs(np.subtract.outer([0.0, 15.0, 30.0], [0.0, 15.0, 30.0]))
+    >>> round(pairing_angle(steps, 11.0), 1), pairing_angle(steps / 3, 11.0)
+    (16.5, 11.0)
+    """
+    f = len(angles)
+    if f < 2:
+        return float(pair_angle_deg)
+    step = float(np.median(angles[np.arange(f - 1), np.arange(1, f)]))
+    return float(pair_angle_deg) if step <= pair_angle_deg else PAIR_STEP_MARGIN * step
+
 
 def rotation_angles(poses: Sequence[Pose]) -> np.ndarray:
     """Rotation angle between every two poses, degrees, shape (F, F).

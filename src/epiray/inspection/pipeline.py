@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -13,7 +13,7 @@ from ..geometry.pose import Pose
 from .background import SymmetricBackground, symmetric_backgrounds
 from .concurrency import thread_map
 from .features import boxes_around, clip_boxes, region_features
-from .matching import match_pairs, rotation_angles
+from .matching import match_pairs, pairing_angle, rotation_angles
 from .parameters import InspectionParameters
 from .potential import LOG_UNITS, FrameEvidence, analyse_frame, casting_mask, log_grey
 from .tracking import Track, gap_views, merge_tracks, score_hypotheses, track_flaws
@@ -85,7 +85,8 @@ class InspectionResult:
     messages : list of str
         Notes for the user (skipped frames).
     parameters : InspectionParameters
-        The parameters used.
+        The parameters used: as given, but ``pair_angle_deg`` widened to the sequence's
+        step where the views are further apart (:func:`~epiray.inspection.matching.pairing_angle`).
     hypotheses : int
         Number of 3-D hypotheses from matched pairs.
     single_view_features : dict frame -> dict
@@ -277,6 +278,9 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
 
     t0 = time.perf_counter()
     angles = rotation_angles(pose_list)
+    widened = pairing_angle(angles, params.pair_angle_deg)
+    if widened > params.pair_angle_deg:  # recorded as used (the CLI says so)
+        params = replace(params, pair_angle_deg=widened)
     seeds = [ev.peaks[: params.seeds_per_frame] for ev in evidence]
     hyp = match_pairs(model, pose_list, seeds, volume, pair_angle_deg=params.pair_angle_deg,
                       tolerance_px=params.epipolar_tolerance_px,

@@ -90,6 +90,18 @@ def test_holdout_halves(c0001):
         assert s.recall >= 0.9 and s.precision >= 0.8
 
 
+def test_every_third_frame_15_degrees_apart(c0001):
+    # No two of these views lie within the 11 degrees set for 5 and 10 degree steps: they
+    # are paired up to 1.1 times their step (before, nothing was found at all).
+    frames = c0001.frames[0::3]
+    result, _, _ = inspect_series(c0001, frames=frames)
+    assert result.parameters.pair_angle_deg == pytest.approx(16.5, abs=0.2)
+    s = evaluate_boxes(result.detections, {f: c0001.ground_truth(f) for f in frames}, frames)
+    # Measured 0.727 / 0.667 (every third frame from the 2nd: 0.697 / 0.885; from the 3rd:
+    # 0.909 / 0.833): fewer views a flaw, fewer found and more false.
+    assert s.recall >= 0.65 and s.precision >= 0.6
+
+
 def test_with_the_five_spokes_declared(c0001):
     # Each view judged against its symmetric copies (--symmetry 5), same global parameters.
     result, _, _ = inspect_series(c0001, InspectionParameters(symmetry_order=5))

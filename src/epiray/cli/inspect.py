@@ -100,19 +100,12 @@ def inspect_command(
     from ..inspection.parameters import InspectionParameters
 
     given = parse_volume(volume)
-    requested = InspectionParameters(symmetry_order=symmetry)
-    result, skipped, source = inspect_series(loaded, requested, volume=given, frames=chosen,
-                                             threads=threads)
+    result, skipped, source = inspect_series(
+        loaded, InspectionParameters(symmetry_order=symmetry), volume=given, frames=chosen,
+        threads=threads)
     elapsed = time.perf_counter() - start
-    for frame, reason in skipped:
-        console.print(f"[yellow]warning:[/yellow] frame {frame} skipped: {reason}",
-                      highlight=False)
-    if result.parameters.pair_angle_deg > requested.pair_angle_deg:
-        console.print(f"[yellow]warning:[/yellow] the views are further apart than the "
-                      f"{requested.pair_angle_deg:g} deg the parameters were set for (5 and "
-                      f"10 deg steps): potential flaws are paired up to "
-                      f"{result.parameters.pair_angle_deg:.1f} deg, and fewer views per flaw "
-                      f"mean fewer found and more false", highlight=False)
+    for message in result.messages:  # skipped frames, a widened pairing angle
+        console.print(f"[yellow]warning:[/yellow] {message}", highlight=False)
     params = result.parameters.to_dict()
     params["casting_volume"] = source
     document = results_to_dict(result, mode="single-view" if single_view else "tracked",

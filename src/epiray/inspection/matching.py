@@ -1,8 +1,9 @@
 """Matching potential flaws of nearby views into 3-D hypotheses.
 
 Two seeds (strong local maxima) of views a and b whose rotation differs by at most
-``pair_angle_deg`` are a pair when each lies within ``epipolar_tolerance_px`` of the other's
-epipolar curve, the curve cut to the depths where the beam crosses the casting volume.
+``pair_angle_deg`` (or a little more than the sequence's step, :func:`pairing_angle`) are a
+pair when each lies within ``epipolar_tolerance_px`` of the other's epipolar curve, the
+curve cut to the depths where the beam crosses the casting volume.
 Each pair is triangulated (linearly, in the ideal plane: exact for exact points); pairs whose
 point falls outside the casting are dropped. The number of pairs is (seeds per frame)^2 per
 neighbouring view pair, so the cost grows linearly with the number of frames.

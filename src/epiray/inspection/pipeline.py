@@ -83,7 +83,7 @@ class InspectionResult:
     timings : dict
         Seconds per stage.
     messages : list of str
-        Notes for the user (skipped frames).
+        Notes for the user (a widened pairing angle, skipped frames).
     parameters : InspectionParameters
         The parameters used: as given, but ``pair_angle_deg`` widened to the sequence's
         step where the views are further apart (:func:`~epiray.inspection.matching.pairing_angle`).
@@ -278,8 +278,13 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
 
     t0 = time.perf_counter()
     angles = rotation_angles(pose_list)
+    messages = []
     widened = pairing_angle(angles, params.pair_angle_deg)
-    if widened > params.pair_angle_deg:  # recorded as used (the CLI says so)
+    if widened > params.pair_angle_deg:  # recorded as used, and said
+        messages.append(f"the views are further apart than the {params.pair_angle_deg:g} "
+                        "deg the parameters were set for (5 and 10 deg steps): potential "
+                        f"flaws are paired up to {widened:.1f} deg, and fewer views per "
+                        "flaw mean fewer found and more false")
         params = replace(params, pair_angle_deg=widened)
     seeds = [ev.peaks[: params.seeds_per_frame] for ev in evidence]
     hyp = match_pairs(model, pose_list, seeds, volume, pair_angle_deg=params.pair_angle_deg,
@@ -306,7 +311,7 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
         model, pose_list, order, images, tracks, evidence, params,
         references if with_reference else None)
     return InspectionResult(order, flaws, detections, owner, single, tracks,
-                            dict(zip(order, evidence, strict=True)), timings, [], params,
+                            dict(zip(order, evidence, strict=True)), timings, messages, params,
                             len(hyp), single_features, predicted)
 
 

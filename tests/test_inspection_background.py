@@ -38,6 +38,21 @@ def test_copy_views_find_the_nearest_view_per_symmetry_step():
     assert copy_views(poses, 5, 0.5)[0] == []
 
 
+def test_a_sequence_must_span_about_two_symmetry_steps_for_every_view_to_have_a_copy():
+    from epiray.inspection.pipeline import _copy_messages
+
+    # 24 views 5 degrees apart (115 deg): a view has a copy when the sequence reaches 72 deg
+    # from it (within 3) one way or the other, which the views at 50-65 deg do not.
+    alone = [k for k, c in enumerate(copy_views(_poses(5.0 * np.arange(24)), 5, 3.0)) if not c]
+    assert alone == [10, 11, 12, 13]
+    assert all(copy_views(_poses(5.0 * np.arange(29)), 5, 3.0))  # 140 deg: every view
+    frames = list(range(13, 37))
+    notes = _copy_messages(frames, [None if k in alone else object() for k in range(24)], 5)
+    assert len(notes) == 1 and "4 of 24 views (frames 23-26)" in notes[0]
+    assert "144 deg" in notes[0]
+    assert _copy_messages(frames, [None] * 24, 0) == []  # no symmetry declared
+
+
 @pytest.fixture(scope="module")
 def wheel_views():
     """A flawed wheel seen at 0, 72 and 144 degrees (exact symmetry steps) and at 74."""

@@ -221,8 +221,11 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
     -------
     list of SymmetricBackground or None
         ``None`` for a view without any copy in the sequence (and for all when ``order < 2``):
-        such a view is judged on its own. A sequence that spans at least one symmetry step
-        plus the step between views gives every view a copy.
+        such a view is judged on its own. A view has a copy when the sequence reaches a
+        whole symmetry step (within ``max_offset_deg``) from it one way or the other; a
+        sequence spanning two symmetry steps gives every view one (one step is not
+        enough: in 24 frames of 5 degrees, the middle views are less than a step from
+        either end).
     """
     if order < 2:
         return [None] * len(poses)

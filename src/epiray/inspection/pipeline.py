@@ -83,7 +83,8 @@ class InspectionResult:
     timings : dict
         Seconds per stage.
     messages : list of str
-        Notes for the user (a widened pairing angle, skipped frames).
+        Notes for the user (views without a symmetric copy, a widened pairing angle,
+        skipped frames).
     parameters : InspectionParameters
         The parameters used: as given, but ``pair_angle_deg`` widened to the sequence's
         step where the views are further apart (:func:`~epiray.inspection.matching.pairing_angle`).
@@ -154,6 +155,21 @@ def view_references(log_images: Sequence[np.ndarray], masks: Sequence[np.ndarray
         max_offset_deg=params.copy_offset_deg, plane_z_mm=params.background_plane_z_mm,
         dilation_px=params.background_dilation_px, align_px=params.background_align_px,
         threads=threads)
+
+
+def _copy_messages(order: Sequence[int], backgrounds: Sequence[SymmetricBackground | None],
+                   symmetry_order: int) -> list[str]:
+    """A note naming the views that have no symmetric copy in the sequence, if any."""
+    alone = [f for f, bg in zip(order, backgrounds, strict=True) if bg is None]
+    if symmetry_order < 2 or not alone:
+        return []
+    consecutive = alone[-1] - alone[0] == len(alone) - 1
+    named = f"{alone[0]}-{alone[-1]}" if consecutive and len(alone) > 2 else \
+        ", ".join(map(str, alone))
+    return [f"{len(alone)} of {len(order)} views (frames {named}) have no view of the part "
+            "turned by a whole symmetry step in the sequence and are judged on their own: a "
+            f"sequence spanning two symmetry steps ({720 / symmetry_order:.0f} deg) gives "
+            "every view one"]
 
 
 def prepare_frames(images: Sequence[np.ndarray], poses: Sequence[Pose], model: ProjectionModel,
@@ -261,6 +277,7 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
     logs, masks, backgrounds = prepare_frames(frame_images, pose_list, model, params,
                                               threads=threads)
     with_reference = any(bg is not None for bg in backgrounds)
+    messages = _copy_messages(order, backgrounds, params.symmetry_order)
     if with_reference:
         timings["references"] = time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -278,7 +295,6 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
 
     t0 = time.perf_counter()
     angles = rotation_angles(pose_list)
-    messages = []
     widened = pairing_angle(angles, params.pair_angle_deg)
     if widened > params.pair_angle_deg:  # recorded as used, and said
         messages.append(f"the views are further apart than the {params.pair_angle_deg:g} "

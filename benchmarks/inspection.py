@@ -14,9 +14,10 @@ superimposed flaws (six 2-6 mm flaws each, without and with the symmetry) and si
 wheel sequences (36 frames, six 2-8 mm flaws; they declare their symmetry): box and flaw
 level recall and precision, and the 3-D error of the found flaws (a true flaw is found
 within 3 mm), per series and summed over the seeds (also by kind of flaw, pores and
-shrinkage clusters), with the missed flaws counted by what
-came closest to them (``epiray evaluate``'s lines: nothing tracked, an accepted flaw beyond
-3 mm, or a refused track by its reason), and how well the 3-D uncertainty each flaw reports
+shrinkage clusters, and by kind and largest extent: recall against size, the probability of
+detection of NDT), with the missed flaws counted by what came closest to them (``epiray
+evaluate``'s lines: nothing tracked, an accepted flaw beyond 3 mm, or a refused track by its
+reason), and how well the 3-D uncertainty each flaw reports
 (``position_sigma_mm``) describes its error. The true flaws are also counted by how
 detectable they are: the SNR a matched filter knowing each flaw's exact image would reach
 against the clutter the detector faces there (the frame's difference to its flaw-free
@@ -54,6 +55,7 @@ from timing import best_time, run_timed
 REPEATS = 5
 FEW_VIEWS = 10  # a flaw in fewer frames entered or left the field at an end of the sequence
 SNR_BANDS = (50.0, 100.0)  # the true flaws' recall is also counted in these SNR bands
+SIZE_BANDS_MM = (3.0, 4.0, 5.0)  # ... and in these bands of their largest extent
 # the found flaws' 3-D errors are counted by the depth sigma the inspection reports, mm
 SIGMA_Z_BANDS_MM = ((0.0, 0.5), (0.5, 1.0), (1.0, np.inf))
 PX_PER_MM = 4.2  # median magnification of C0001's flaws (and the simulated wheels'), px/mm
@@ -98,14 +100,15 @@ def _flaw_figures(series, result, truth_positions):
 
 
 def _row(name, series, result, truth_positions=None, frames=None, total=None,
-         truth_views=None, truth_snr=None, kinds=None):
+         truth_views=None, truth_snr=None, kinds=None, sizes=None):
     """Print one series' figures; add them to ``total`` (a dict of lists) when given.
 
     ``truth_views``: for each true flaw, the number of frames its ground truth lists; the
     totals then count flaws seen in fewer than ``FEW_VIEWS`` frames apart. ``truth_snr``:
     for each true flaw its matched-filter SNR (:func:`_detectability`); the totals then
     count flaws by SNR band. ``kinds``: each true flaw's kind ("pore", "shrinkage"), for
-    the calibration of the reported uncertainty (:func:`_uncertainty`).
+    the calibration of the reported uncertainty (:func:`_uncertainty`); with ``sizes`` (each
+    true flaw's largest extent, mm) the totals count them by kind and size band.
     """
     frames = result.frames if frames is None else frames
     truth = {f: series.ground_truth(f) for f in frames}
@@ -134,8 +137,9 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
             if kinds is not None:
                 nearest = (distance.min(axis=0) if len(distance)
                            else np.full(distance.shape[1], np.inf))
+                extents = sizes if sizes is not None else [np.nan] * len(kinds)
                 total.setdefault("by_kind", []).extend(
-                    zip(kinds, found, nearest, strict=True))
+                    zip(kinds, extents, found, nearest, strict=True))
             total.setdefault("missed", []).extend(_missed_kinds(series, result))
             total.setdefault("uncertainty", []).extend(
                 _uncertainty(result, truth_positions, distance, kinds))
@@ -217,13 +221,20 @@ def _summary(name, total):
         print(f"   by matched-filter SNR against the clutter: {_snr_bands(total['snr'])}",
               flush=True)
     if total.get("by_kind"):
-        kinds = np.array([k for k, _, _ in total["by_kind"]])
-        found = np.array([f for _, f, _ in total["by_kind"]], dtype=bool)
-        close = np.array([e <= 1.0 for _, _, e in total["by_kind"]]) & found
+        kinds = np.array([k for k, _, _, _ in total["by_kind"]])
+        sizes = np.array([s for _, s, _, _ in total["by_kind"]], dtype=np.float64)
+        found = np.array([f for _, _, f, _ in total["by_kind"]], dtype=bool)
+        close = np.array([e <= 1.0 for _, _, _, e in total["by_kind"]]) & found
         print("   by kind: " + "; ".join(
             f"{kind} {found[kinds == kind].sum()}/{(kinds == kind).sum()} found "
             f"({found[kinds == kind].mean():.3f}), {close[kinds == kind].sum()} within 1 mm"
             for kind in sorted(set(kinds))), flush=True)
+        if np.isfinite(sizes).any():
+            for kind in sorted(set(kinds)):
+                plural = {"pore": "pores", "shrinkage": "shrinkage clusters"}.get(kind, kind)
+                print(f"   {plural} by largest extent: "
+                      + _size_bands(sizes[kinds == kind], found[kinds == kind],
+                                    close[kinds == kind]), flush=True)
     if total.get("uncertainty"):
         for line in _calibration(total["uncertainty"]):
             print("   " + line, flush=True)
@@ -231,6 +242,21 @@ def _summary(name, total):
         kinds = Counter(total["missed"]).most_common()
         print("   missed, what came closest: " + "; ".join(f"{n} {k}" for k, n in kinds),
               flush=True)
+
+
+def _size_bands(sizes, found, close) -> str:
+    """Found / truth (and how many within 1 mm) per band of ``SIZE_BANDS_MM``: recall
+    against flaw size, the probability of detection of NDT."""
+    edges = (0.0, *SIZE_BANDS_MM, np.inf)
+    texts = []
+    for low, high in zip(edges[:-1], edges[1:], strict=True):
+        band = (sizes >= low) & (sizes < high)
+        if band.any():
+            name = f">= {low:g}" if high == np.inf else (f"< {high:g}" if low == 0 else
+                                                         f"{low:g}-{high:g}")
+            texts.append(f"{name} mm {found[band].sum()}/{band.sum()} "
+                         f"({found[band].mean():.2f}, {close[band].sum()} within 1 mm)")
+    return ", ".join(texts)
 
 
 def _snr_bands(pairs) -> str:
@@ -379,7 +405,8 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -
                     result, _, _ = inspect_series(sup, params)
                     _row(f"superimposed seed {seed}{name}", sup, result, truth,
                          total=totals[name], truth_views=views, truth_snr=snr,
-                         kinds=[r["kind"] for r in records])
+                         kinds=[r["kind"] for r in records],
+                         sizes=[max(r["size_mm"]) for r in records])
             for name, total in totals.items():
                 _summary(f"superimposed{name}", total)
         total: dict = {}
@@ -394,7 +421,8 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -
             truth, views = _truth(records)
             snr = _simulated_detectability(sim, records, seed)
             _row(f"simulated seed {seed}", sim, result, truth, total=total, truth_views=views,
-                 truth_snr=snr, kinds=[r["kind"] for r in records])
+                 truth_snr=snr, kinds=[r["kind"] for r in records],
+                 sizes=[max(r["size_mm"]) for r in records])
         _summary("simulated", total)
 
 

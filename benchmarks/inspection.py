@@ -15,15 +15,16 @@ wheel sequences (36 frames, six 2-8 mm flaws; they declare their symmetry): box 
 level recall and precision, and the 3-D error of the found flaws (a true flaw is found
 within 3 mm), per series and summed over the seeds (also by kind of flaw, pores and
 shrinkage clusters, and by kind and largest extent: recall against size, the probability of
-detection of NDT), with the missed flaws counted by what came closest to them (``epiray
-evaluate``'s lines: nothing tracked, an accepted flaw beyond 3 mm, or a refused track by its
-reason), and how well the 3-D uncertainty each flaw reports
-(``position_sigma_mm``) describes its error. The true flaws are also counted by how
-detectable they are: the SNR a matched filter knowing each flaw's exact image would reach
-against the clutter the detector faces there (the frame's difference to its flaw-free
-reference from the symmetric copies, without the flaw), over all the frames the flaw is in.
-A superimposed flaw's image is the superimposed frame minus the original, a simulated one's
-a noise-free render with the flaws minus one without (about 30 s a series).
+detection of NDT, with the hit/miss POD curve's a90 and a90/95), with the missed flaws
+counted by what came closest to them (``epiray evaluate``'s lines: nothing tracked, an
+accepted flaw beyond 3 mm, or a refused track by its reason), and how well the 3-D
+uncertainty each flaw reports (``position_sigma_mm``) describes its error. The true flaws
+are also counted by how detectable they are: the SNR a matched filter knowing each flaw's
+exact image would reach against the clutter the detector faces there (the frame's
+difference to its flaw-free reference from the symmetric copies, without the flaw), over
+all the frames the flaw is in. A superimposed flaw's image is the superimposed frame minus
+the original, a simulated one's a noise-free render with the flaws minus one without (about
+30 s a series).
 
     ... --accuracy [--sup-seeds 0-3] [--sim-seeds 0-2] [--series-dir DIR]
 
@@ -232,9 +233,12 @@ def _summary(name, total):
         if np.isfinite(sizes).any():
             for kind in sorted(set(kinds)):
                 plural = {"pore": "pores", "shrinkage": "shrinkage clusters"}.get(kind, kind)
+                of = kinds == kind
                 print(f"   {plural} by largest extent: "
-                      + _size_bands(sizes[kinds == kind], found[kinds == kind],
-                                    close[kinds == kind]), flush=True)
+                      + _size_bands(sizes[of], found[of], close[of]), flush=True)
+                print(f"   POD of {plural} (hit/miss, logit in log largest extent): found "
+                      f"{_pod_text(sizes[of], found[of])}; within 1 mm "
+                      f"{_pod_text(sizes[of], close[of])}", flush=True)
     if total.get("uncertainty"):
         for line in _calibration(total["uncertainty"]):
             print("   " + line, flush=True)
@@ -257,6 +261,20 @@ def _size_bands(sizes, found, close) -> str:
             texts.append(f"{name} mm {found[band].sum()}/{band.sum()} "
                          f"({found[band].mean():.2f}, {close[band].sum()} within 1 mm)")
     return ", ".join(texts)
+
+
+def _pod_text(sizes, hits) -> str:
+    """a90 and a90/95 of the hit/miss POD curve (:func:`epiray.inspection.pod.fit_pod`),
+    or why it cannot be fitted."""
+    from epiray.inspection.pod import fit_pod
+
+    try:
+        fit = fit_pod(sizes, hits)
+    except ValueError as error:
+        return f"no curve ({error})"
+    bound = (f"a90/95 {fit.a90_95:.2f} mm" if np.isfinite(fit.a90_95) else
+             "a90/95 not reached (the 95 % bound stays under 0.9)")
+    return f"a90 {fit.a90:.2f} mm, {bound}"
 
 
 def _snr_bands(pairs) -> str:

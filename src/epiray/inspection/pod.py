@@ -49,11 +49,33 @@ class PodFit:
     n: int
 
     def pod(self, sizes) -> np.ndarray:
-        """POD at ``sizes`` (any shape, > 0), same shape."""
+        """The fitted POD.
+
+        Parameters
+        ----------
+        sizes : array_like, any shape
+            Flaw sizes (> 0), in the unit of the fitted ones.
+
+        Returns
+        -------
+        ndarray, the shape of ``sizes``
+        """
         return expit(self.b0 + self.b1 * np.log(np.asarray(sizes, dtype=np.float64)))
 
     def lower_bound(self, sizes, confidence: float = 0.95) -> np.ndarray:
-        """One-sided lower confidence bound of POD at ``sizes`` (Wald, on the logit)."""
+        """One-sided lower confidence bound of the POD (Wald's, on the logit).
+
+        Parameters
+        ----------
+        sizes : array_like, any shape
+            Flaw sizes (> 0), in the unit of the fitted ones.
+        confidence : float
+            One-sided confidence level.
+
+        Returns
+        -------
+        ndarray, the shape of ``sizes``
+        """
         x = np.log(np.asarray(sizes, dtype=np.float64))
         eta = self.b0 + self.b1 * x
         c = self.covariance

@@ -49,11 +49,26 @@ def pairing_angle(angles: np.ndarray, pair_angle_deg: float) -> float:
     >>> round(pairing_angle(steps, 11.0), 1), pairing_angle(steps / 3, 11.0)
     (16.5, 11.0)
     """
-    f = len(angles)
-    if f < 2:
+    if len(angles) < 2:
         return float(pair_angle_deg)
-    step = float(np.median(angles[np.arange(f - 1), np.arange(1, f)]))
+    step = float(np.median(consecutive_steps(angles)))
     return float(pair_angle_deg) if step <= pair_angle_deg else PAIR_STEP_MARGIN * step
+
+
+def consecutive_steps(angles: np.ndarray) -> np.ndarray:
+    """The rotation from each view to the next, degrees, shape (F - 1,).
+
+    Parameters
+    ----------
+    angles : ndarray, (F, F)
+        Rotation between every two views, degrees (:func:`rotation_angles`), in frame order.
+
+    Returns
+    -------
+    ndarray, (F - 1,)
+    """
+    f = len(angles)
+    return angles[np.arange(f - 1), np.arange(1, f)]
 
 
 def rotation_angles(poses: Sequence[Pose]) -> np.ndarray:

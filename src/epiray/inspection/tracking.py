@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .matching import Hypotheses
+from .matching import Hypotheses, consecutive_steps
 from .parameters import InspectionParameters
 from .potential import FrameEvidence
 from .verification import verify_tracks
@@ -91,7 +91,7 @@ def view_weights(angles: np.ndarray, unit_deg: float) -> np.ndarray:
     f = len(angles)
     if f < 2:
         return np.ones(f)
-    steps = angles[np.arange(f - 1), np.arange(1, f)]
+    steps = consecutive_steps(angles)
     prev = np.concatenate([steps[:1], steps])
     nxt = np.concatenate([steps, steps[-1:]])
     return (prev + nxt) / (2.0 * unit_deg)

@@ -222,10 +222,10 @@ def _summary(name, total):
         print(f"   by matched-filter SNR against the clutter: {_snr_bands(total['snr'])}",
               flush=True)
     if total.get("by_kind"):
-        kinds = np.array([k for k, _, _, _ in total["by_kind"]])
-        sizes = np.array([s for _, s, _, _ in total["by_kind"]], dtype=np.float64)
-        found = np.array([f for _, _, f, _ in total["by_kind"]], dtype=bool)
-        close = np.array([e <= 1.0 for _, _, _, e in total["by_kind"]]) & found
+        kinds, sizes, found, nearest = (np.array(v) for v in zip(*total["by_kind"],
+                                                                   strict=True))
+        sizes, found = sizes.astype(np.float64), found.astype(bool)
+        close = (nearest <= 1.0) & found
         print("   by kind: " + "; ".join(
             f"{kind} {found[kinds == kind].sum()}/{(kinds == kind).sum()} found "
             f"({found[kinds == kind].mean():.3f}), {close[kinds == kind].sum()} within 1 mm"

@@ -104,7 +104,7 @@ def inspect_command(
         loaded, InspectionParameters(symmetry_order=symmetry), volume=given, frames=chosen,
         threads=threads)
     elapsed = time.perf_counter() - start
-    for message in result.messages:  # skipped frames, a widened pairing angle
+    for message in result.messages:  # views without a copy, pairing angle, skipped frames
         console.print(f"[yellow]warning:[/yellow] {message}", highlight=False)
     params = result.parameters.to_dict()
     params["casting_volume"] = source

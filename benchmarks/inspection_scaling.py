@@ -69,7 +69,7 @@ def _measure(series, params: InspectionParameters, frames: list[int], repeats: i
         if elapsed < best:
             best, result = elapsed, run
     copies = copy_views([series.pose(f) for f in frames], params.symmetry_order,
-                        params.copy_offset_deg) if params.symmetry_order > 1 else [[]]
+                        params.copy_offset_deg)  # none without a symmetry
     row = {"total": best, **{s: result.timings.get(s, 0.0) for s in STAGES},
            "copies": sum(len(c) for c in copies),
            "seeds": sum(min(len(e.peaks), params.seeds_per_frame)

@@ -28,9 +28,9 @@ the original, a simulated one's a noise-free render with the flaws minus one wit
 
     ... --accuracy [--sup-seeds 0-3] [--sim-seeds 0-2] [--series-dir DIR]
 
-The README's figures are those of ``--sup-seeds 0-13,20-23,30-33 --sim-seeds
-0-13,20-23,30-33`` (about 40 minutes, most of it generating the series; ``--series-dir``
-keeps them for the next run).
+``docs/inspection.md`` gives the figures of every seed group, the first of them
+``--sup-seeds 0-13,20-23,30-33 --sim-seeds 0-13,20-23,30-33`` (about 40 minutes, most of it
+generating the series; ``--series-dir`` keeps them for the next run).
 """
 
 from __future__ import annotations

@@ -31,3 +31,23 @@ def test_simulation_example_runs(tmp_path, monkeypatch):
     exec(compile(code, "README.md", "exec"), namespace)
     assert namespace["image"].shape == (572, 768)
     assert (tmp_path / "sim_wheel" / "ManipulatorPosition.txt").is_file()
+
+
+def _anchor(heading: str) -> str:
+    """GitHub's anchor of a Markdown heading: lower case, punctuation dropped, spaces to -."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def test_readme_and_docs_links_resolve():
+    root = README.parent
+    for page in [README, *sorted((root / "docs").glob("*.md"))]:
+        text = page.read_text()
+        anchors = {_anchor(h) for h in re.findall(r"^#+ (.*)$", text, flags=re.M)}
+        for target in re.findall(r"\]\(([^)\s]+)\)", text):
+            if target.startswith(("http://", "https://")):
+                continue
+            path, _, anchor = target.partition("#")
+            if path:
+                assert (page.parent / path).exists(), f"{page.name}: no file {path}"
+            else:
+                assert anchor in anchors, f"{page.name}: no heading for #{anchor}"

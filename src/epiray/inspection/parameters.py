@@ -18,7 +18,8 @@ the ghost candidates of all of those and measured on 80-85; ``background_min_sco
 :mod:`epiray.inspection.potential`) were set on C0001 and all of those seeds and measured
 on 90-97, generated before; ``weak_max_views`` was set on C0001's even frames with the
 symmetry declared, checked on all of those seeds and measured on 100-107, generated
-before it (see ``benchmarks/inspection.py`` and the notes of issue 5).
+before it (see ``docs/inspection.md``, ``benchmarks/inspection.py`` and the notes of
+issue 5).
 """
 
 from __future__ import annotations

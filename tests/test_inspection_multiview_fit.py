@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from epiray import HyperbolicModel
-from epiray.inspection.features import fit_blob_centre
+from epiray.inspection.centres import fit_blob_centre
 from epiray.inspection.multiview_fit import blob_scale, fit_blob_point
 from epiray.inspection.views import ViewSet
 from inspection_synth import synthetic_poses

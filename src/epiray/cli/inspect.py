@@ -139,7 +139,8 @@ def evaluate_command(
     series: Path = typer.Argument(..., help="The series folder, with ground_truth.txt."),
 ):
     """Box-level (and flaw-level) precision and recall against the series' ground truth."""
-    from ..inspection.evaluation import describe_miss, evaluate_series
+    from ..inspection.evaluation import evaluate_series
+    from ..inspection.misses import describe_miss
     from ..io import load_gdxray
     from ..io.results import read_results
 

@@ -9,9 +9,7 @@ detections.
 Flaw level (when the truth has 3-D flaws): a true flaw is found when an accepted flaw lies
 within ``max_distance_mm`` of it; precision counts accepted flaws near some true flaw.
 
-A missed flaw is explained by what came closest to it: an accepted flaw beyond the distance
-that counts, or a track the verification refused (results.json's ``refused``, with the
-reason), or nothing tracked near it at all.
+Every missed flaw is explained by what came closest to it (:mod:`epiray.inspection.misses`).
 """
 
 from __future__ import annotations
@@ -21,10 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .misses import explain_3d, explain_boxes, tracked_candidates
+
 IOU_MIN = 0.3
 FLAW_DISTANCE_MM = 3.0  # a true flaw is found by an accepted one this close
-EXPLAIN_MM = 10.0  # a missed flaw is explained by a track this close to it (3-D truth)
-EXPLAIN_PX = 12.0  # or whose projections lie this close to its boxes (median; boxes only)
 
 
 def box_matches(detections: np.ndarray, truth: np.ndarray, iou_min: float = IOU_MIN
@@ -319,8 +317,8 @@ def _flaw_row(document, series, frames, truth, max_distance_mm) -> dict:
                       for n, flaw in zip(within.any(axis=1), flaws, strict=True))
         note = (f"3-D error of found flaws: max {max(s.errors_mm):.2f} mm, mean "
                 f"{np.mean(s.errors_mm):.2f} mm" if s.errors_mm else "")
-        tracked = _tracked(document)
-        missed = [_explain_3d(*tracked, record, frames, max_distance_mm)
+        tracked = tracked_candidates(document)
+        missed = [explain_3d(*tracked, record, frames, max_distance_mm)
                   for record, hit in zip(records, within.any(axis=0), strict=True) if not hit]
         return {"result": "tracked", "level": "flaws (3-D)", "truth": s.truth,
                 "found": s.found, "recall": s.recall, "output": s.flaws, "correct": correct,
@@ -329,7 +327,7 @@ def _flaw_row(document, series, frames, truth, max_distance_mm) -> dict:
     from .ground_truth import link_ground_truth
 
     physical = [p for p in link_ground_truth(series) if set(p.frames) & set(frames)]
-    found, missed, tracked = 0, [], _tracked(document)
+    found, missed, tracked = 0, [], tracked_candidates(document)
     for number, p in enumerate(physical, start=1):
         hits = []
         for frame, centre in zip(p.frames, p.centres, strict=True):
@@ -343,7 +341,7 @@ def _flaw_row(document, series, frames, truth, max_distance_mm) -> dict:
         if bool(hits) and np.mean(hits) >= 0.5:
             found += 1
         else:
-            missed.append(_explain_boxes(*tracked, series, number, p, frames))
+            missed.append(explain_boxes(*tracked, series, number, p, frames))
     correct = sum(_boxes_agree(document, flaw["id"], truth) for flaw in flaws)
     return {"result": "tracked", "level": "physical flaws", "truth": len(physical),
             "found": found, "recall": found / len(physical) if physical else float("nan"),
@@ -351,86 +349,6 @@ def _flaw_row(document, series, frames, truth, max_distance_mm) -> dict:
             "precision": correct / len(flaws) if flaws else float("nan"),
             "note": "physical flaws = ground-truth boxes linked by the geometry",
             "missed": missed}
-
-
-def _tracked(document: dict) -> tuple[list[dict], np.ndarray]:
-    """The accepted flaws and the refused tracks of a results document, as candidates that
-    a missed flaw may have come closest to (``what``, ``position_mm``, ``frames``, ``score``
-    and ``reason``), and their positions (N, 3), mm."""
-    candidates = ([{"what": f"accepted flaw {f['id']}", "position_mm": f["position_mm"],
-                    "frames": f["frames"], "score": f.get("score"), "reason": ""}
-                   for f in document.get("flaws", [])]
-                  + [{"what": "refused track", **t} for t in document.get("refused", [])])
-    positions = np.array([c["position_mm"] for c in candidates], dtype=np.float64)
-    return candidates, positions.reshape(-1, 3)
-
-
-def _miss(flaw: str, frames, nearest: dict | None, distance: float, unit: str) -> dict:
-    shown = sorted(frames)
-    return {"flaw": flaw, "frames": [int(shown[0]), int(shown[-1])] if shown else [],
-            "nearest": None if nearest is None else
-            {"what": nearest["what"], "distance": round(float(distance), 2), "unit": unit,
-             "views": len(nearest["frames"]), "score": nearest["score"],
-             "reason": nearest["reason"]}}
-
-
-def _explain_3d(tracked: list[dict], where: np.ndarray, record: dict, frames,
-                max_distance_mm: float) -> dict:
-    """What of ``tracked``, at ``where`` (:func:`_tracked`), came closest to a missed flaw
-    of flaws.json (3-D distance, up to EXPLAIN_MM)."""
-    shown = set(record["frames"]) & set(frames) if record["frames"] else set(frames)
-    if not tracked:
-        return _miss(f"flaw {record['id']}", shown, None, np.nan, "mm")
-    distance = np.linalg.norm(where - np.asarray(record["position_mm"]), axis=1)
-    k = int(np.argmin(distance))
-    near = distance[k] <= max(EXPLAIN_MM, max_distance_mm)
-    return _miss(f"flaw {record['id']}", shown, tracked[k] if near else None, distance[k],
-                 "mm")
-
-
-def _explain_boxes(tracked: list[dict], where: np.ndarray, series, number: int, physical,
-                   frames) -> dict:
-    """What of ``tracked``, at ``where`` (:func:`_tracked`), came closest to a missed
-    physical flaw of the ground-truth boxes: the median distance of a candidate's
-    projections to the flaw's box centres over the flaw's frames (up to EXPLAIN_PX)."""
-    keep = np.isin(physical.frames, list(frames))
-    shown, centres = physical.frames[keep], physical.centres[keep]
-    if not tracked or not len(shown):
-        return _miss(f"physical flaw {number}", shown, None, np.nan, "px")
-    pixels = np.stack([series.model.project(where, series.pose(int(f)), on_invalid="nan")
-                       for f in shown])  # (frames, candidates, 2)
-    with np.errstate(invalid="ignore"):
-        distance = np.linalg.norm(pixels - centres[:, None], axis=2)
-    seen = np.isfinite(distance).any(axis=0)
-    median = np.full(len(tracked), np.inf)
-    median[seen] = np.nanmedian(distance[:, seen], axis=0)
-    k = int(np.argmin(median))
-    near = median[k] <= EXPLAIN_PX
-    return _miss(f"physical flaw {number}", shown, tracked[k] if near else None, median[k],
-                 "px")
-
-
-def describe_miss(miss: dict) -> str:
-    """One line on a missed flaw (an entry of an evaluation row's ``missed``).
-
-    Examples
-    --------
-    >>> describe_miss({"flaw": "flaw 3", "frames": [8, 21], "nearest": {
-    ...     "what": "refused track", "distance": 1.2, "unit": "mm", "views": 14,
-    ...     "score": 10.7, "reason": "score 10.7 (< 14.0)"}})
-    'flaw 3 (frames 8-21): a refused track, 1.2 mm away, 14 views, score 10.7: score 10.7 (< 14.0)'
-    >>> describe_miss({"flaw": "flaw 2", "frames": [1, 5], "nearest": None})
-    'flaw 2 (frames 1-5): nothing tracked near it'
-    """
-    frames = miss["frames"]
-    head = miss["flaw"] + (f" (frames {frames[0]}-{frames[-1]})" if frames else "")
-    near = miss["nearest"]
-    if near is None:
-        return f"{head}: nothing tracked near it"
-    score = f", score {near['score']:.1f}" if near.get("score") is not None else ""
-    text = (f"{head}: {'an' if near['what'].startswith('accepted') else 'a'} {near['what']}, "
-            f"{near['distance']:g} {near['unit']} away, {near['views']} views{score}")
-    return text + (f": {near['reason']}" if near["reason"] else "")
 
 
 def _boxes_agree(document: dict, flaw_id: int, truth) -> bool:

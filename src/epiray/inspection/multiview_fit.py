@@ -7,7 +7,7 @@ itself, and every view's window is explained at once: in view ``k`` the log grey
 background (a plane, plus the view's flaw-free reference, and its gradients for a sub-pixel
 shift, where there is one) plus a Gaussian of amplitude ``A_k`` centred on the point's
 projection ``x_k(P)`` (the per-view model of
-:func:`~epiray.inspection.features.fit_blob_centre`). The background and ``A_k`` enter
+:func:`~epiray.inspection.centres.fit_blob_centre`). The background and ``A_k`` enter
 linearly and are solved per view (variable projection); Gauss-Newton moves ``P`` through the
 model's Jacobian, each view weighted by its residual variance, so a noisy or cluttered view
 counts less and a view where the blob comes out dark counts not at all. The blob's scale is
@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .features import background_columns, window_offsets, window_slices
+from .centres import background_columns, window_offsets, window_slices
 from .views import ViewSet
 
 MIN_VIEWS = 3  # a 3-D point from fewer windows is not worth a fit

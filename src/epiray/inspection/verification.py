@@ -26,13 +26,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .features import (
-    FIT_RADIUS_PX,
-    fit_blob_centres,
-    fit_radius,
-    region_features,
-    scale_space_centre,
-)
+from .centres import FIT_RADIUS_PX, fit_blob_centres, fit_radius, scale_space_centre
+from .features import region_features
 from .multiview_fit import blob_scale, fit_blob_point
 from .parameters import InspectionParameters
 from .potential import FrameEvidence

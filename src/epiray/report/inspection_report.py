@@ -20,7 +20,7 @@ import numpy as np
 
 from ..geometry.epipolar import epipolar_curve
 from ..geometry.volume import Box
-from ..inspection.evaluation import describe_miss
+from ..inspection.misses import describe_miss
 from ..io.atomic import write_text_atomic
 
 REFUSED_SHOWN = 15  # the strongest refused tracks the report lists

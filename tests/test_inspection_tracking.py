@@ -9,6 +9,7 @@ from epiray import HyperbolicModel
 from epiray.geometry.triangulation import triangulate
 from epiray.geometry.volume import Box
 from epiray.inspection import C0001_VOLUME, evaluate_boxes, inspect_sequence
+from epiray.inspection.flaws import merge_tracks
 from epiray.inspection.matching import match_pairs, rotation_angles
 from epiray.inspection.parameters import InspectionParameters
 from epiray.inspection.potential import LOG_UNITS
@@ -16,7 +17,6 @@ from epiray.inspection.tracking import (
     Track,
     _search_peaks,
     completeness,
-    merge_tracks,
     view_weights,
 )
 from epiray.inspection.verification import _final_point, _reject_ghosts, _weak_track_test

@@ -6,8 +6,9 @@ parameter, documented), :func:`evaluate_boxes` / :func:`evaluate_flaws`.
 """
 
 from .evaluation import BoxScores, FlawScores, box_matches, evaluate_boxes, evaluate_flaws
+from .flaws import Flaw
 from .parameters import C0001_VOLUME, InspectionParameters
-from .pipeline import Flaw, InspectionResult, inspect_sequence
+from .pipeline import InspectionResult, inspect_sequence
 from .series import inspect_series
 
 __all__ = [

@@ -12,50 +12,13 @@ from ..geometry.model import ProjectionModel
 from ..geometry.pose import Pose
 from .background import SymmetricBackground, symmetric_backgrounds
 from .concurrency import thread_map
-from .features import boxes_around, clip_boxes, region_features
+from .features import boxes_around, region_features
+from .flaws import collect_flaws
 from .matching import match_pairs, pairing_angle, rotation_angles
 from .parameters import InspectionParameters
 from .potential import LOG_UNITS, FrameEvidence, analyse_frame, casting_mask, log_grey
-from .tracking import Track, gap_views, merge_tracks, score_hypotheses, track_flaws
-from .verification import joint_refit
+from .tracking import Track, score_hypotheses, track_flaws
 from .views import ViewSet
-
-
-@dataclass
-class Flaw:
-    """An accepted flaw: a 3-D point and its detections.
-
-    Attributes
-    ----------
-    id : int
-    position_mm : ndarray, (3,)
-    frames : list of int
-        Frame numbers where it is detected.
-    pixels : ndarray, (V, 2)
-        Its detected centre in those frames, px.
-    boxes : ndarray, (V, 4)
-    reprojection_rms_px : float
-    score : float
-        Accumulated evidence along the track.
-    position_sigma_mm : ndarray, (3,)
-        Standard deviation of the position along X, Y, Z from the views' geometry and the
-        residuals (:meth:`~epiray.inspection.views.ViewSet.position_sigma`), mm.
-    predicted_frames : list of int
-        Frames between its first and last detection where it was not detected but lies in
-        the casting (``params.fill_gaps``): its box there is the projection of its point.
-    predicted_boxes : ndarray, (P, 4)
-    """
-
-    id: int
-    position_mm: np.ndarray
-    frames: list
-    pixels: np.ndarray
-    boxes: np.ndarray
-    reprojection_rms_px: float
-    score: float
-    position_sigma_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
-    predicted_frames: list = field(default_factory=list)
-    predicted_boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
 
 @dataclass
@@ -66,7 +29,7 @@ class InspectionResult:
     ----------
     frames : list of int
         The frames inspected (readable ones), in sequence order.
-    flaws : list of Flaw
+    flaws : list of :class:`~epiray.inspection.flaws.Flaw`
     detections : dict frame -> ndarray (K, 4)
         Final (tracked) boxes per frame.
     detection_flaw : dict frame -> ndarray (K,) of int
@@ -323,91 +286,9 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
                          log_images=logs, backgrounds=backgrounds)
     timings["tracking"] = time.perf_counter() - t0
 
-    flaws, detections, owner, predicted = _collect(
+    flaws, detections, owner, predicted = collect_flaws(
         model, pose_list, order, images, tracks, evidence, params,
         references if with_reference else None)
     return InspectionResult(order, flaws, detections, owner, single, tracks,
                             dict(zip(order, evidence, strict=True)), timings, messages, params,
                             len(hyp), single_features, predicted)
-
-
-def _collect(model, poses, order: Sequence[int], images, tracks: list[Track],
-             evidence: Sequence[FrameEvidence], params: InspectionParameters,
-             mean_references: Sequence[np.ndarray | None] | None = None):
-    """Merge accepted tracks into flaws; boxes per view (union over merged tracks), and
-    (``params.fill_gaps``) the predicted boxes of the flaws' gaps.
-
-    A merged flaw's point is triangulated from its per-view centres (weighted by the members'
-    evidence) and then, with ``mean_references`` and ``params.joint_point``, fitted to the
-    windows of all its views at once, as its members' were.
-
-    Returns
-    -------
-    flaws : list of Flaw
-        Strongest first, numbered from 1.
-    detections, flaw_of, predicted : dict frame -> ndarray
-        Per frame the boxes (K, 4), their flaw ids (K,) and whether each is predicted (K,).
-    """
-    accepted = sorted((t for t in tracks if t.accepted), key=lambda t: -t.score)
-    shape = evidence[0].shape
-    viewset = ViewSet(model, poses)
-    fit_joint = mean_references is not None and params.reference_centres and params.joint_point
-    raw = [images[f] for f in order]
-    flaws = []
-    for group in merge_tracks(accepted, params.merge_px):
-        members = [accepted[i] for i in group]
-        views = np.unique(np.concatenate([t.views for t in members]))
-        pixels, boxes = [], []
-        for k in views:
-            hits = [(t.pixels[t.views == k][0], t.evidence[t.views == k][0]) for t in members
-                    if k in t.views]
-            points = np.array([h[0] for h in hits])
-            w = np.array([h[1] for h in hits])
-            pixels.append((points * w[:, None]).sum(axis=0) / w.sum())
-            radius = region_features(images[order[k]], points)["radius_px"]
-            b = boxes_around(points, radius, shape)
-            boxes.append([b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max()])
-        pixels = np.array(pixels)
-        position, residuals = members[0].position, members[0].residuals
-        if len(members) > 1:  # one point for the merged flaw, from the per-view centres
-            start, _ = viewset.triangulate(views, pixels)
-            position, residuals = viewset.robust_refine(views, pixels, start, params.robust_px)
-            if fit_joint:
-                position, residuals = joint_refit(viewset, raw, mean_references, views,
-                                                  pixels, position, residuals, params)
-        rms = float(np.sqrt(np.nanmean(residuals ** 2)))
-        flaw = Flaw(0, position, [order[k] for k in views], pixels,
-                    np.array(boxes).reshape(-1, 4), rms, max(t.score for t in members),
-                    viewset.position_sigma(views, position, residuals))
-        if params.fill_gaps:
-            _predict_gaps(viewset, evidence, order, views, flaw, params.completeness_margin_px)
-        flaws.append(flaw)
-    flaws.sort(key=lambda f: -f.score)
-    boxes: dict[int, list] = {f: [] for f in order}
-    owner: dict[int, list] = {f: [] for f in order}
-    predicted: dict[int, list] = {f: [] for f in order}
-    for number, flaw in enumerate(flaws, start=1):
-        flaw.id = number
-        for frames, flaw_boxes, guess in ((flaw.frames, flaw.boxes, False),
-                                          (flaw.predicted_frames, flaw.predicted_boxes, True)):
-            for f, b in zip(frames, flaw_boxes, strict=True):
-                boxes[f].append(b)
-                owner[f].append(number)
-                predicted[f].append(guess)
-    detections = {f: np.array(boxes[f]).reshape(-1, 4) for f in order}
-    flaw_of = {f: np.array(owner[f], dtype=int) for f in order}
-    guessed = {f: np.array(predicted[f], dtype=bool) for f in order}
-    return flaws, detections, flaw_of, guessed
-
-
-def _predict_gaps(viewset: ViewSet, evidence: Sequence[FrameEvidence], order: Sequence[int],
-                  views: np.ndarray, flaw: Flaw, margin_px: float) -> None:
-    """Give a flaw a box at its point's projection in the views of its gaps
-    (:func:`~epiray.inspection.tracking.gap_views`), of its detected boxes' median size."""
-    gaps, centres = gap_views(viewset, evidence, flaw.position_mm, views, margin_px)
-    if gaps.size == 0:
-        return
-    half = np.median(flaw.boxes[:, 2:] - flaw.boxes[:, :2], axis=0) / 2.0
-    flaw.predicted_frames = [order[k] for k in gaps]
-    flaw.predicted_boxes = clip_boxes(np.concatenate([centres - half, centres + half], axis=1),
-                                      evidence[0].shape)

@@ -319,37 +319,6 @@ def inside_mask(frames: Sequence[FrameEvidence], view_indices: np.ndarray, pixel
                      for k, p in zip(view_indices, pixels, strict=True)], dtype=bool)
 
 
-def gap_views(views: ViewSet, frames: Sequence[FrameEvidence], point: np.ndarray,
-              detected: np.ndarray, margin_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """The views between a flaw's first and last detection in which it was not detected
-    although its point projects at least ``margin_px`` inside the casting mask, and the
-    point's projections there.
-
-    Parameters
-    ----------
-    views : ViewSet
-    frames : sequence of FrameEvidence
-        Aligned with ``views``.
-    point : ndarray, (3,)
-        The flaw's point, mm.
-    detected : ndarray of int, (V,)
-        The views it is detected in.
-    margin_px : float
-
-    Returns
-    -------
-    gaps : ndarray of int, (G,)
-        Sorted view indices.
-    pixels : ndarray, (G, 2)
-        The point's projection in each, px.
-    """
-    detected = np.asarray(detected, dtype=int)
-    span = np.setdiff1d(np.arange(detected.min(), detected.max() + 1), detected)
-    x = views.project(np.asarray(point, dtype=np.float64)[None], span)[:, 0]
-    inside = inside_mask(frames, span, x, margin_px)
-    return span[inside], x[inside]
-
-
 def trajectory_distance(views: ViewSet, track: Track, points: np.ndarray) -> np.ndarray:
     """Median distance (px) between a track's detections and the projections of points.
 
@@ -426,52 +395,3 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
                   raw_images=raw_images, mean_references=mean_references,
                   log_images=log_images, backgrounds=backgrounds)
     return tracks
-
-
-def merge_tracks(tracks: Sequence[Track], merge_px: float) -> list[list[int]]:
-    """Group accepted tracks that follow the same flaw.
-
-    A large flaw can hold several response maxima, and depth is weakly determined when the
-    rotation axis is nearly parallel to the beam, so one flaw may yield several tracks at
-    different 3-D points with almost the same images. Two tracks are the same flaw when their
-    detections in the views they share are at most ``merge_px`` apart (median) in at least
-    two views.
-
-    Parameters
-    ----------
-    tracks : sequence of Track
-    merge_px : float
-
-    Returns
-    -------
-    list of list of int
-        Groups of indices into ``tracks`` (each group sorted, strongest track first when the
-        tracks are given strongest first).
-
-    Examples
-    --------
-    >>> merge_tracks([], 10.0)
-    []
-    """
-    n = len(tracks)
-    parent = list(range(n))
-
-    def root(i):
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    for i in range(n):
-        for j in range(i + 1, n):
-            common, ia, ib = np.intersect1d(tracks[i].views, tracks[j].views,
-                                            return_indices=True)
-            if len(common) < 2:
-                continue
-            dist = np.hypot(*(tracks[i].pixels[ia] - tracks[j].pixels[ib]).T)
-            if np.median(dist) <= merge_px:
-                parent[root(j)] = root(i)
-    groups: dict[int, list[int]] = {}
-    for i in range(n):
-        groups.setdefault(root(i), []).append(i)
-    return sorted(groups.values(), key=lambda g: g[0])

@@ -1,0 +1,237 @@
+"""From accepted tracks to the flaws an inspection reports: the tracks of one flaw merged,
+one 3-D point per flaw, its box in every view it is detected in, and the boxes predicted in
+the views of its gaps."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..geometry.model import ProjectionModel
+from ..geometry.pose import Pose
+from .features import boxes_around, clip_boxes, region_features
+from .parameters import InspectionParameters
+from .potential import FrameEvidence
+from .tracking import Track, inside_mask
+from .verification import joint_refit
+from .views import ViewSet
+
+
+@dataclass
+class Flaw:
+    """An accepted flaw: a 3-D point and its detections.
+
+    Attributes
+    ----------
+    id : int
+    position_mm : ndarray, (3,)
+    frames : list of int
+        Frame numbers where it is detected.
+    pixels : ndarray, (V, 2)
+        Its detected centre in those frames, px.
+    boxes : ndarray, (V, 4)
+    reprojection_rms_px : float
+    score : float
+        Accumulated evidence along the track.
+    position_sigma_mm : ndarray, (3,)
+        Standard deviation of the position along X, Y, Z from the views' geometry and the
+        residuals (:meth:`~epiray.inspection.views.ViewSet.position_sigma`), mm.
+    predicted_frames : list of int
+        Frames between its first and last detection where it was not detected but lies in
+        the casting (``params.fill_gaps``): its box there is the projection of its point.
+    predicted_boxes : ndarray, (P, 4)
+    """
+
+    id: int
+    position_mm: np.ndarray
+    frames: list
+    pixels: np.ndarray
+    boxes: np.ndarray
+    reprojection_rms_px: float
+    score: float
+    position_sigma_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    predicted_frames: list = field(default_factory=list)
+    predicted_boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+
+
+def merge_tracks(tracks: Sequence[Track], merge_px: float) -> list[list[int]]:
+    """Group accepted tracks that follow the same flaw.
+
+    A large flaw can hold several response maxima, and depth is weakly determined when the
+    rotation axis is nearly parallel to the beam, so one flaw may yield several tracks at
+    different 3-D points with almost the same images. Two tracks are the same flaw when their
+    detections in the views they share are at most ``merge_px`` apart (median) in at least
+    two views.
+
+    Parameters
+    ----------
+    tracks : sequence of Track
+    merge_px : float
+
+    Returns
+    -------
+    list of list of int
+        Groups of indices into ``tracks`` (each group sorted, strongest track first when the
+        tracks are given strongest first).
+
+    Examples
+    --------
+    >>> merge_tracks([], 10.0)
+    []
+    """
+    n = len(tracks)
+    parent = list(range(n))
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i in range(n):
+        for j in range(i + 1, n):
+            common, ia, ib = np.intersect1d(tracks[i].views, tracks[j].views,
+                                            return_indices=True)
+            if len(common) < 2:
+                continue
+            dist = np.hypot(*(tracks[i].pixels[ia] - tracks[j].pixels[ib]).T)
+            if np.median(dist) <= merge_px:
+                parent[root(j)] = root(i)
+    groups: dict[int, list[int]] = {}
+    for i in range(n):
+        groups.setdefault(root(i), []).append(i)
+    return sorted(groups.values(), key=lambda g: g[0])
+
+
+def gap_views(views: ViewSet, frames: Sequence[FrameEvidence], point: np.ndarray,
+              detected: np.ndarray, margin_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The views between a flaw's first and last detection in which it was not detected
+    although its point projects at least ``margin_px`` inside the casting mask, and the
+    point's projections there.
+
+    Parameters
+    ----------
+    views : ViewSet
+    frames : sequence of FrameEvidence
+        Aligned with ``views``.
+    point : ndarray, (3,)
+        The flaw's point, mm.
+    detected : ndarray of int, (V,)
+        The views it is detected in.
+    margin_px : float
+
+    Returns
+    -------
+    gaps : ndarray of int, (G,)
+        Sorted view indices.
+    pixels : ndarray, (G, 2)
+        The point's projection in each, px.
+    """
+    detected = np.asarray(detected, dtype=int)
+    span = np.setdiff1d(np.arange(detected.min(), detected.max() + 1), detected)
+    x = views.project(np.asarray(point, dtype=np.float64)[None], span)[:, 0]
+    inside = inside_mask(frames, span, x, margin_px)
+    return span[inside], x[inside]
+
+
+def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence[int],
+                  images: Mapping[int, np.ndarray], tracks: list[Track],
+                  evidence: Sequence[FrameEvidence], params: InspectionParameters,
+                  mean_references: Sequence[np.ndarray | None] | None = None):
+    """Merge accepted tracks into flaws; boxes per view (union over merged tracks), and
+    (``params.fill_gaps``) the predicted boxes of the flaws' gaps.
+
+    A merged flaw's point is triangulated from its per-view centres (weighted by the members'
+    evidence) and then, with ``mean_references`` and ``params.joint_point``, fitted to the
+    windows of all its views at once, as its members' were.
+
+    Parameters
+    ----------
+    model : ProjectionModel
+    poses : sequence of Pose
+        One per view, aligned with ``order``.
+    order : sequence of int
+        The frame numbers of the views, in view order.
+    images : mapping frame -> ndarray (H, W)
+        The images as read.
+    tracks : list of Track
+        Every refined track; the accepted ones become flaws. Their ``views`` index ``order``.
+    evidence : sequence of FrameEvidence
+        Aligned with ``order``.
+    params : InspectionParameters
+    mean_references : sequence of ndarray (H, W) or None, optional
+        Per view the mean log image of its aligned copies (None: no reference), for the
+        joint fit of a merged flaw's point.
+
+    Returns
+    -------
+    flaws : list of Flaw
+        Strongest first, numbered from 1.
+    detections, flaw_of, predicted : dict frame -> ndarray
+        Per frame the boxes (K, 4), their flaw ids (K,) and whether each is predicted (K,).
+    """
+    accepted = sorted((t for t in tracks if t.accepted), key=lambda t: -t.score)
+    shape = evidence[0].shape
+    viewset = ViewSet(model, poses)
+    fit_joint = mean_references is not None and params.reference_centres and params.joint_point
+    raw = [images[f] for f in order]
+    flaws = []
+    for group in merge_tracks(accepted, params.merge_px):
+        members = [accepted[i] for i in group]
+        views = np.unique(np.concatenate([t.views for t in members]))
+        pixels, boxes = [], []
+        for k in views:
+            hits = [(t.pixels[t.views == k][0], t.evidence[t.views == k][0]) for t in members
+                    if k in t.views]
+            points = np.array([h[0] for h in hits])
+            w = np.array([h[1] for h in hits])
+            pixels.append((points * w[:, None]).sum(axis=0) / w.sum())
+            radius = region_features(images[order[k]], points)["radius_px"]
+            b = boxes_around(points, radius, shape)
+            boxes.append([b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max()])
+        pixels = np.array(pixels)
+        position, residuals = members[0].position, members[0].residuals
+        if len(members) > 1:  # one point for the merged flaw, from the per-view centres
+            start, _ = viewset.triangulate(views, pixels)
+            position, residuals = viewset.robust_refine(views, pixels, start, params.robust_px)
+            if fit_joint:
+                position, residuals = joint_refit(viewset, raw, mean_references, views,
+                                                  pixels, position, residuals, params)
+        rms = float(np.sqrt(np.nanmean(residuals ** 2)))
+        flaw = Flaw(0, position, [order[k] for k in views], pixels,
+                    np.array(boxes).reshape(-1, 4), rms, max(t.score for t in members),
+                    viewset.position_sigma(views, position, residuals))
+        if params.fill_gaps:
+            _predict_gaps(viewset, evidence, order, views, flaw, params.completeness_margin_px)
+        flaws.append(flaw)
+    flaws.sort(key=lambda f: -f.score)
+    boxes: dict[int, list] = {f: [] for f in order}
+    owner: dict[int, list] = {f: [] for f in order}
+    predicted: dict[int, list] = {f: [] for f in order}
+    for number, flaw in enumerate(flaws, start=1):
+        flaw.id = number
+        for frames, flaw_boxes, guess in ((flaw.frames, flaw.boxes, False),
+                                          (flaw.predicted_frames, flaw.predicted_boxes, True)):
+            for f, b in zip(frames, flaw_boxes, strict=True):
+                boxes[f].append(b)
+                owner[f].append(number)
+                predicted[f].append(guess)
+    detections = {f: np.array(boxes[f]).reshape(-1, 4) for f in order}
+    flaw_of = {f: np.array(owner[f], dtype=int) for f in order}
+    guessed = {f: np.array(predicted[f], dtype=bool) for f in order}
+    return flaws, detections, flaw_of, guessed
+
+
+def _predict_gaps(viewset: ViewSet, evidence: Sequence[FrameEvidence], order: Sequence[int],
+                  views: np.ndarray, flaw: Flaw, margin_px: float) -> None:
+    """Give a flaw a box at its point's projection in the views of its gaps
+    (:func:`gap_views`), of its detected boxes' median size."""
+    gaps, centres = gap_views(viewset, evidence, flaw.position_mm, views, margin_px)
+    if gaps.size == 0:
+        return
+    half = np.median(flaw.boxes[:, 2:] - flaw.boxes[:, :2], axis=0) / 2.0
+    flaw.predicted_frames = [order[k] for k in gaps]
+    flaw.predicted_boxes = clip_boxes(np.concatenate([centres - half, centres + half], axis=1),
+                                      evidence[0].shape)

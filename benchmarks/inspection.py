@@ -26,7 +26,7 @@ all the frames the flaw is in. A superimposed flaw's image is the superimposed f
 the original, a simulated one's a noise-free render with the flaws minus one without (about
 30 s a series).
 
-    ... --accuracy [--sup-seeds 0-3] [--sim-seeds 0-2] [--series-dir DIR]
+    ... --accuracy [--sup-seeds 0-3] [--sim-seeds 0-2] [--series-dir DIR] [--pod-figure PNG]
 
 ``docs/inspection.md`` gives the figures of every seed group, the first of them
 ``--sup-seeds 0-13,20-23,30-33 --sim-seeds 0-13,20-23,30-33`` (about 40 minutes, most of it
@@ -389,7 +389,27 @@ def _truth(records) -> tuple[np.ndarray, list[int]]:
             [len(r.get("frames", ())) for r in records])
 
 
-def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -> None:
+def _save_pod_figure(path: Path, totals) -> None:
+    """The POD figure (:func:`epiray.report.pod_figure.pod_figure`) of every kind of flaw,
+    found or missed, over the given totals (superimposed with the symmetry, simulated)."""
+    from epiray.report.pod_figure import pod_figure
+
+    entries = [e for total in totals for e in total.get("by_kind", ())]
+    groups = {}
+    for kind, plural in (("pore", "pores"), ("shrinkage", "shrinkage clusters")):
+        of = [(size, found) for k, size, found, _ in entries
+              if k == kind and np.isfinite(size)]
+        if of:
+            groups[plural] = tuple(zip(*of, strict=True))
+    if not groups:
+        print(f"no flaw sizes: {path} not written", flush=True)
+        return
+    pod_figure(groups, unit="mm, largest extent").savefig(path, dpi=90)
+    print(f"POD figure: {path}", flush=True)
+
+
+def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None,
+             pod_path: Path | None = None) -> None:
     from epiray.io.flaws import read_flaws
     from epiray.simulation import simulate_wheel_sequence, superimpose_flaws
 
@@ -427,6 +447,8 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -
                          sizes=[max(r["size_mm"]) for r in records])
             for name, total in totals.items():
                 _summary(f"superimposed{name}", total)
+        else:
+            totals = {}
         total: dict = {}
         for seed in sim_seeds:
             out = Path(tmp) / f"sim{seed}" / "S0001"
@@ -442,6 +464,8 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None) -
                  truth_snr=snr, kinds=[r["kind"] for r in records],
                  sizes=[max(r["size_mm"]) for r in records])
         _summary("simulated", total)
+        if pod_path is not None:
+            _save_pod_figure(pod_path, [totals.get(", symmetry 5", {}), total])
 
 
 def main() -> None:
@@ -451,11 +475,14 @@ def main() -> None:
     parser.add_argument("--sim-seeds", type=_seeds, default=_seeds("0-2"))
     parser.add_argument("--series-dir", type=Path, default=None,
                         help="keep the generated series here (and reuse them)")
+    parser.add_argument("--pod-figure", type=Path, default=None,
+                        help="with --accuracy: write the POD curves of the superimposed "
+                             "(symmetry declared) and simulated flaws to this PNG")
     args = parser.parse_args()
     root = os.environ.get("EPIRAY_GDXRAY")
     path = Path(root) / "C0001" if root else None
     if args.accuracy:
-        accuracy(path, args.sup_seeds, args.sim_seeds, args.series_dir)
+        accuracy(path, args.sup_seeds, args.sim_seeds, args.series_dir, args.pod_figure)
         return
     with tempfile.TemporaryDirectory() as tmp:
         if path is None or not path.is_dir():

@@ -47,3 +47,23 @@ def test_bad_hit_miss_data_is_refused_with_a_reason():
         fit_pod([1, 2, 3], [True, False])
     with pytest.raises(ValueError, match="at least three"):
         fit_pod([1, 2], [True, False])
+
+
+def test_the_pod_figure_draws_the_fitted_curve_and_says_why_there_is_none():
+    from epiray.report.pod_figure import pod_figure
+
+    sizes, hits = _trial(np.random.default_rng(4), 400)
+    separated = (np.array([1.0, 2.0, 3.0, 4.0]), np.array([False, False, True, True]))
+    fig = pod_figure({"pores": (sizes, hits), "clusters": separated})
+    fitted, none = fig.axes
+    fit = fit_pod(sizes, hits)
+    curve = next(line for line in fitted.get_lines() if line.get_label() == "POD (hit/miss fit)")
+    x, y = curve.get_data()
+    np.testing.assert_allclose(y, fit.pod(x))  # the curve drawn is the fitted one
+    assert x.min() == sizes.min() and x.max() == sizes.max()
+    assert fitted.get_title() == f"pores: {hits.sum()} of 400 found"
+    assert any(f"a90 {fit.a90:.2f}" in t.get_text() for t in fitted.texts)
+    assert not any(line.get_label() == "POD (hit/miss fit)" for line in none.get_lines())
+    assert any("separated by size" in t.get_text().replace("\n", " ") for t in none.texts)
+    with pytest.raises(ValueError, match="no group"):
+        pod_figure({})

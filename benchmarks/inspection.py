@@ -57,6 +57,7 @@ REPEATS = 5
 FEW_VIEWS = 10  # a flaw in fewer frames entered or left the field at an end of the sequence
 SNR_BANDS = (50.0, 100.0)  # the true flaws' recall is also counted in these SNR bands
 SIZE_BANDS_MM = (3.0, 4.0, 5.0)  # ... and in these bands of their largest extent
+PLURAL = {"pore": "pores", "shrinkage": "shrinkage clusters"}  # flaws.json's kinds, printed
 # the found flaws' 3-D errors are counted by the depth sigma the inspection reports, mm
 SIGMA_Z_BANDS_MM = ((0.0, 0.5), (0.5, 1.0), (1.0, np.inf))
 PX_PER_MM = 4.2  # median magnification of C0001's flaws (and the simulated wheels'), px/mm
@@ -232,7 +233,7 @@ def _summary(name, total):
             for kind in sorted(set(kinds))), flush=True)
         if np.isfinite(sizes).any():
             for kind in sorted(set(kinds)):
-                plural = {"pore": "pores", "shrinkage": "shrinkage clusters"}.get(kind, kind)
+                plural = PLURAL.get(kind, kind)
                 of = kinds == kind
                 print(f"   {plural} by largest extent: "
                       + _size_bands(sizes[of], found[of], close[of]), flush=True)
@@ -382,11 +383,14 @@ def _seeds(text: str) -> list[int]:
     return out
 
 
-def _truth(records) -> tuple[np.ndarray, list[int]]:
-    """The true flaws of a series' flaws.json records: centres (F, 3) mm, and how many
-    frames each is in."""
+def _truth(records) -> tuple[np.ndarray, dict]:
+    """The true flaws of a series' flaws.json records: centres (F, 3) mm, and what
+    :func:`_row` counts them by: how many frames each is in, its kind and its largest
+    extent (mm)."""
     return (np.array([r["position_mm"] for r in records]).reshape(-1, 3),
-            [len(r.get("frames", ())) for r in records])
+            {"truth_views": [len(r.get("frames", ())) for r in records],
+             "kinds": [r["kind"] for r in records],
+             "sizes": [max(r["size_mm"]) for r in records]})
 
 
 def _save_pod_figure(path: Path, totals) -> None:
@@ -396,11 +400,11 @@ def _save_pod_figure(path: Path, totals) -> None:
 
     entries = [e for total in totals for e in total.get("by_kind", ())]
     groups = {}
-    for kind, plural in (("pore", "pores"), ("shrinkage", "shrinkage clusters")):
+    for kind in sorted({e[0] for e in entries}):
         of = [(size, found) for k, size, found, _ in entries
               if k == kind and np.isfinite(size)]
         if of:
-            groups[plural] = tuple(zip(*of, strict=True))
+            groups[PLURAL.get(kind, kind)] = tuple(zip(*of, strict=True))
     if not groups:
         print(f"no flaw sizes: {path} not written", flush=True)
         return
@@ -437,14 +441,12 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None,
                                       size_mm=SUPERIMPOSED_SIZE_MM)
                 sup = load_gdxray(out)
                 records = read_flaws(out / "flaws.json")
-                truth, views = _truth(records)
+                truth, counted_by = _truth(records)
                 snr = _superimposed_detectability(sup, records, original)
                 for name, params in (("", None), (", symmetry 5", SYMMETRIC)):
                     result, _, _ = inspect_series(sup, params)
                     _row(f"superimposed seed {seed}{name}", sup, result, truth,
-                         total=totals[name], truth_views=views, truth_snr=snr,
-                         kinds=[r["kind"] for r in records],
-                         sizes=[max(r["size_mm"]) for r in records])
+                         total=totals[name], truth_snr=snr, **counted_by)
             for name, total in totals.items():
                 _summary(f"superimposed{name}", total)
         else:
@@ -458,11 +460,10 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None,
             sim = load_gdxray(out)
             result, _, _ = inspect_series(sim)
             records = read_flaws(out / "flaws.json")
-            truth, views = _truth(records)
+            truth, counted_by = _truth(records)
             snr = _simulated_detectability(sim, records, seed)
-            _row(f"simulated seed {seed}", sim, result, truth, total=total, truth_views=views,
-                 truth_snr=snr, kinds=[r["kind"] for r in records],
-                 sizes=[max(r["size_mm"]) for r in records])
+            _row(f"simulated seed {seed}", sim, result, truth, total=total, truth_snr=snr,
+                 **counted_by)
         _summary("simulated", total)
         if pod_path is not None:
             _save_pod_figure(pod_path, [totals.get(", symmetry 5", {}), total])

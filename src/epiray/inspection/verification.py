@@ -100,9 +100,7 @@ def verify_tracks(views: ViewSet, frames: Sequence[FrameEvidence], tracks: Seque
                 track.pixels = fit_blob_centres([images[k] for k in track.views],
                                                 track.pixels, sigma, window)
             _final_point(views, track, params, with_references)
-            if track.accepted and (track.score < params.min_score_for(with_references)
-                                   or (with_references
-                                       and len(track.views) <= params.weak_max_views)):
+            if track.accepted:
                 _weak_track_test(track, images, params, with_references)
             if (track.accepted and params.reference_centres and raw_images is not None
                     and mean_references is not None):
@@ -241,8 +239,9 @@ def joint_point(views: ViewSet, raw_images: Sequence[np.ndarray],
 def _weak_track_test(track: Track, images: Sequence[np.ndarray] | None,
                      params: InspectionParameters, with_references: bool = True) -> None:
     """Accept a track scoring under the score it needs
-    (:meth:`~epiray.inspection.parameters.InspectionParameters.min_score_for`), or seen in
-    at most ``weak_max_views`` views, only if its detections look like one blob.
+    (:meth:`~epiray.inspection.parameters.InspectionParameters.min_score_for`), or (against
+    references) seen in at most ``weak_max_views`` views, only if its detections look like
+    one blob; other tracks are left as they are.
 
     Its regions in the difference images (``images``) must be round (median elongation at
     most ``weak_max_elongation``) and brighter than their ring (median relative contrast at
@@ -251,6 +250,8 @@ def _weak_track_test(track: Track, images: Sequence[np.ndarray] | None,
     """
     needed = params.min_score_for(with_references)
     weak = track.score < needed
+    if not (weak or (with_references and len(track.views) <= params.weak_max_views)):
+        return
     why = (f"score {track.score:.1f} (< {needed})" if weak else
            f"seen in {len(track.views)} views (<= {params.weak_max_views})")
     if images is None:

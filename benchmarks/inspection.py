@@ -102,7 +102,7 @@ def _flaw_figures(series, result, truth_positions):
 
 
 def _row(name, series, result, truth_positions=None, frames=None, total=None,
-         truth_views=None, truth_snr=None, kinds=None, sizes=None):
+         truth_views=None, truth_snr=None, kinds=None, sizes=None, true_extents=None):
     """Print one series' figures; add them to ``total`` (a dict of lists) when given.
 
     ``truth_views``: for each true flaw, the number of frames its ground truth lists; the
@@ -110,7 +110,9 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
     for each true flaw its matched-filter SNR (:func:`_detectability`); the totals then
     count flaws by SNR band. ``kinds``: each true flaw's kind ("pore", "shrinkage"), for
     the calibration of the reported uncertainty (:func:`_uncertainty`); with ``sizes`` (each
-    true flaw's largest extent, mm) the totals count them by kind and size band.
+    true flaw's largest extent, mm) the totals count them by kind and size band; with
+    ``true_extents`` (each true flaw's extents, (F, 3) mm) they collect the errors of the
+    found flaws' measured sizes.
     """
     frames = result.frames if frames is None else frames
     truth = {f: series.ground_truth(f) for f in frames}
@@ -142,6 +144,15 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
                 extents = sizes if sizes is not None else [np.nan] * len(kinds)
                 total.setdefault("by_kind", []).extend(
                     zip(kinds, extents, found, nearest, strict=True))
+            if true_extents is not None and kinds is not None:
+                from epiray.inspection.evaluation import size_errors
+
+                measured = size_errors([f.position_mm for f in result.flaws],
+                                       [f.size_mm for f in result.flaws], truth_positions,
+                                       true_extents)
+                total.setdefault("size", []).extend(
+                    (kind, error, bool(hit)) for kind, error, hit
+                    in zip(kinds, measured, found, strict=True) if hit)
             total.setdefault("missed", []).extend(_missed_kinds(series, result))
             total.setdefault("uncertainty", []).extend(
                 _uncertainty(result, truth_positions, distance, kinds))
@@ -240,6 +251,8 @@ def _summary(name, total):
                 print(f"   POD of {plural} (hit/miss, logit in log largest extent): found "
                       f"{_pod_text(sizes[of], found[of])}; within 1 mm "
                       f"{_pod_text(sizes[of], close[of])}", flush=True)
+    if total.get("size"):
+        print("   " + _size_accuracy(total["size"]), flush=True)
     if total.get("uncertainty"):
         for line in _calibration(total["uncertainty"]):
             print("   " + line, flush=True)
@@ -247,6 +260,22 @@ def _summary(name, total):
         kinds = Counter(total["missed"]).most_common()
         print("   missed, what came closest: " + "; ".join(f"{n} {k}" for k, n in kinds),
               flush=True)
+
+
+def _size_accuracy(entries) -> str:
+    """The measured sizes of the found flaws (``(kind, relative error, found)`` entries, NaN
+    where not measured) against their mean true extent, per kind."""
+    parts = []
+    for kind in sorted({k for k, _, _ in entries}):
+        e = np.array([err for k, err, _ in entries if k == kind], dtype=np.float64)
+        ok = e[np.isfinite(e)]
+        if not ok.size:
+            parts.append(f"{PLURAL.get(kind, kind)} none of {e.size} measured")
+            continue
+        parts.append(f"{PLURAL.get(kind, kind)} {ok.size} of {e.size} found measured, median "
+                     f"{np.median(ok):+.1%}, |error| median {np.median(np.abs(ok)):.1%}, 90 % "
+                     f"{np.percentile(np.abs(ok), 90):.1%}")
+    return ("size (equivalent diameter against the mean extent): " + "; ".join(parts))
 
 
 def _size_bands(sizes, found, close) -> str:
@@ -385,12 +414,13 @@ def _seeds(text: str) -> list[int]:
 
 def _truth(records) -> tuple[np.ndarray, dict]:
     """The true flaws of a series' flaws.json records: centres (F, 3) mm, and what
-    :func:`_row` counts them by: how many frames each is in, its kind and its largest
-    extent (mm)."""
+    :func:`_row` counts them by: how many frames each is in, its kind, its largest extent
+    and its extents along X, Y, Z (mm)."""
     return (np.array([r["position_mm"] for r in records]).reshape(-1, 3),
             {"truth_views": [len(r.get("frames", ())) for r in records],
              "kinds": [r["kind"] for r in records],
-             "sizes": [max(r["size_mm"]) for r in records]})
+             "sizes": [max(r["size_mm"]) for r in records],
+             "true_extents": np.array([r["size_mm"] for r in records]).reshape(-1, 3)})
 
 
 def _save_pod_figure(path: Path, totals) -> None:

@@ -54,6 +54,8 @@ def test_inspect_then_evaluate(series_dir, tmp_path, capsys):
     assert set(flaw) >= {"id", "position_mm", "frames", "reprojection_rms_px", "score",
                          "position_sigma_mm", "predicted_frames"}
     assert all(0 < s < 20 for s in flaw["position_sigma_mm"])
+    # No flaw-free references (no symmetry declared): no size is measured.
+    assert flaw["size_mm"] is None and flaw["size_spread_mm"] is None
     assert all(set(d) == {"frame", "box", "flaw", "predicted"} for d in doc["detections"])
     # A predicted box is one of its flaw's predicted frames, never one it is detected in.
     frames = {f["id"]: (set(f["frames"]), set(f["predicted_frames"])) for f in doc["flaws"]}
@@ -67,6 +69,15 @@ def test_inspect_then_evaluate(series_dir, tmp_path, capsys):
     assert len(lines) == 2  # single view and tracked
     assert lines[1].count("1.000") == 2  # tracked recall and precision on this easy series
     assert "physical flaws" in stdout
+
+
+def test_inspect_records_the_system_blur_it_was_given(series_dir, tmp_path, capsys):
+    out = tmp_path / "results.json"
+    code, _, stderr = run_cli(["inspect", series_dir, "-o", out, "--blur", "0.8"], capsys)
+    assert code == 0, stderr
+    assert read_results(out)["parameters"]["system_blur_px"] == 0.8
+    code, _, stderr = run_cli(["inspect", series_dir, "-o", out, "--blur", "-1"], capsys)
+    assert code != 0 and "--blur" in stderr
 
 
 def _missed_lines(stdout: str) -> list[str]:

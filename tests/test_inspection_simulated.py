@@ -173,6 +173,25 @@ def test_simulated_half_turn_meets_the_targets(wheel_36):
     assert np.all(error_z <= 2.0 * sigma_z[nearest])
 
 
+def test_simulated_half_turn_measures_the_pores_sizes(wheel_36):
+    # Each flaw's equivalent diameter (epiray.inspection.sizing) against the mean of its
+    # true extents. Measured (seed 0): the five pores +9.6, +2.3, -12.6 (the 7.4 mm one),
+    # +6.0 and -0.4 %; the shrinkage cluster 2.0 mm for a 3.4 x 2.7 x 4.9 mm extent (one
+    # blob follows its brightest voids). On 52 such series: 269 of 270 found pores
+    # measured, median error -1.0 %, 90 % within 9.6 %.
+    sim, _, result = wheel_36
+    records = read_flaws(sim.path / "flaws.json")
+    found = np.array([f.position_mm for f in result.flaws])
+    for record in records:
+        flaw = result.flaws[int(np.linalg.norm(found - record["position_mm"], axis=1).argmin())]
+        extent = float(np.mean(record["size_mm"]))
+        if record["kind"] == "pore":
+            assert flaw.size_mm == pytest.approx(extent, rel=0.15)
+            assert flaw.size_spread_mm < 0.1 * flaw.size_mm
+        else:
+            assert flaw.size_mm < 0.7 * extent
+
+
 # -- C0001 with superimposed flaws ------------------------------------------------------------
 
 @pytest.fixture(scope="module")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import typer
@@ -88,6 +89,9 @@ def inspect_command(
     threads: int | None = typer.Option(
         None, "--threads", min=1, help="Threads for reading and the per-frame stages; "
         "default: one per available core (the result does not depend on it)."),
+    blur: float | None = typer.Option(
+        None, "--blur", min=0.0, help="The imaging system's unsharpness (Gaussian sigma, "
+        "px), taken out of the flaws' measured sizes; default 1.5 (a C0001-like system)."),
 ):
     """Find the flaws of a casting in an X-ray sequence (multiple-view tracking)."""
     from ..inspection.series import inspect_series
@@ -100,9 +104,11 @@ def inspect_command(
     from ..inspection.parameters import InspectionParameters
 
     given = parse_volume(volume)
-    result, skipped, source = inspect_series(
-        loaded, InspectionParameters(symmetry_order=symmetry), volume=given, frames=chosen,
-        threads=threads)
+    params = InspectionParameters(symmetry_order=symmetry)
+    if blur is not None:
+        params = replace(params, system_blur_px=blur)
+    result, skipped, source = inspect_series(loaded, params, volume=given, frames=chosen,
+                                             threads=threads)
     elapsed = time.perf_counter() - start
     for message in result.messages:  # views without a copy, pairing angle, skipped frames
         console.print(f"[yellow]warning:[/yellow] {message}", highlight=False)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import cv2
 import numpy as np
 
 # Half-side of the window fitted by fit_blob_centre unless the blob's scale asks for more, px:
@@ -109,7 +110,9 @@ def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0,
 def fit_blob_centres(images: Sequence[np.ndarray], pixels, sigma: float = 2.0,
                      radius: int = FIT_RADIUS_PX, iterations: int = 12,
                      fit_sigma: bool = False,
-                     references: Sequence[np.ndarray | None] | None = None) -> np.ndarray:
+                     references: Sequence[np.ndarray | None] | None = None,
+                     with_sigma: bool = False, min_cover: float = 1.0
+                     ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """:func:`fit_blob_centre` of K blobs at once (one Gauss-Newton over all of them).
 
     Parameters
@@ -123,12 +126,21 @@ def fit_blob_centres(images: Sequence[np.ndarray], pixels, sigma: float = 2.0,
     references : sequence of ndarray (H, W) or None, length K, optional
         Each blob's flaw-free reference; a blob whose entry is None keeps its start (with
         ``references`` given, only blobs with a reference are fitted).
+    with_sigma : bool
+        Return the fitted widths too (with ``fit_sigma``; else ``sigma`` wherever fitted).
+    min_cover : float
+        With ``references``: the fraction of a blob's window its reference must cover
+        (finite there) for the blob to be fitted; under 1, the pixels it does not cover, and
+        those beside them, are left out of the fit.
 
     Returns
     -------
-    ndarray, (K, 2)
+    centres : ndarray, (K, 2)
         Each blob's centre, or its start where its fit falls back (see
         :func:`fit_blob_centre`).
+    sigmas : ndarray, (K,)
+        Only ``with_sigma``: each blob's fitted Gaussian width, px; NaN where its fit falls
+        back.
 
     Examples
     --------
@@ -142,7 +154,7 @@ def fit_blob_centres(images: Sequence[np.ndarray], pixels, sigma: float = 2.0,
     out = pixels.copy()
     corner = np.rint(pixels).astype(np.intp)
     u, v = window_offsets(radius)
-    windows, refs, items = [], [], []
+    windows, refs, items, masks = [], [], [], []
     for i, (image, (gx, gy)) in enumerate(zip(images, corner, strict=True)):
         window = window_slices(image.shape, gx, gy, radius)
         if window is None:
@@ -151,17 +163,28 @@ def fit_blob_centres(images: Sequence[np.ndarray], pixels, sigma: float = 2.0,
             if references[i] is None:
                 continue
             ref = np.asarray(references[i][window], dtype=np.float64)
-            if not np.isfinite(ref).all():
-                continue
-            refs.append(ref)
+            covered = np.isfinite(ref)
+            if not covered.all():
+                # The reference's gradient is not known beside what it does not cover.
+                covered = cv2.erode(covered.astype(np.uint8), np.ones((3, 3), np.uint8),
+                                    borderType=cv2.BORDER_REPLICATE).astype(bool)
+                if covered.mean() < min_cover:
+                    continue
+            refs.append(np.where(covered, ref, 0.0))
+            masks.append(covered.ravel())
         windows.append(np.log1p(image[window].astype(np.float64)).ravel())
         items.append(i)
+    sigmas = np.full(len(pixels), np.nan)
     if not items:
-        return out
+        return (out, sigmas) if with_sigma else out
     items = np.array(items)
     win = np.stack(windows)  # (B, N)
     background = np.stack([background_columns(u, v, r) for r in refs]) if refs else \
         np.broadcast_to(background_columns(u, v), (len(items),) + u.shape + (3,))
+    weight = None  # pixels left out (0) where a reference does not cover its window
+    if masks and not all(m.all() for m in masks):
+        weight = np.stack(masks).astype(np.float64)
+        win, background = win * weight, background * weight[..., None]
     n = background.shape[2]  # the Gaussian's amplitude, then its centre
     u0 = pixels[items, 0] - corner[items, 0]
     v0 = pixels[items, 1] - corner[items, 1]
@@ -176,6 +199,8 @@ def fit_blob_centres(images: Sequence[np.ndarray], pixels, sigma: float = 2.0,
         du_, dv_ = u[None] - u0[a, None], v[None] - v0[a, None]  # (A, N)
         r2 = du_ ** 2 + dv_ ** 2
         g = np.exp(-r2 / (2 * s2[a, None]))
+        if weight is not None:
+            g = g * weight[a]
         design = np.concatenate([background[a], g[..., None]], axis=2)
         lin = _least_squares(design, win[a])
         amp = lin[:, n]
@@ -212,6 +237,9 @@ def fit_blob_centres(images: Sequence[np.ndarray], pixels, sigma: float = 2.0,
             (np.hypot(u0, v0) <= max(3.0, radius / 2))
     out[items[good], 0] = corner[items[good], 0] + u0[good]
     out[items[good], 1] = corner[items[good], 1] + v0[good]
+    if with_sigma:
+        sigmas[items[good]] = np.sqrt(s2[good])
+        return out, sigmas
     return out
 
 

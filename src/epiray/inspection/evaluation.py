@@ -172,6 +172,68 @@ def evaluate_flaws(positions: np.ndarray, truth: np.ndarray,
                       errors)
 
 
+def size_errors(positions: np.ndarray, sizes: np.ndarray, truth: np.ndarray,
+                truth_sizes: np.ndarray, max_distance_mm: float = FLAW_DISTANCE_MM
+                ) -> np.ndarray:
+    """Relative error of the measured size of each found true flaw: its nearest accepted
+    flaw's equivalent diameter against the mean of its true extents.
+
+    Parameters
+    ----------
+    positions : array_like, (N, 3)
+        Accepted flaws, mm.
+    sizes : array_like, (N,)
+        Their equivalent diameters, mm (NaN: not measured).
+    truth : array_like, (T, 3)
+        True flaw centres, mm.
+    truth_sizes : array_like, (T, 3)
+        True extents along X, Y, Z, mm.
+    max_distance_mm : float
+
+    Returns
+    -------
+    ndarray, (T,)
+        ``measured / true - 1``; NaN for a flaw not found or whose size was not measured.
+
+    Examples
+    --------
+    >>> e = size_errors([[0, 0, 0.5]], [3.3], [[0, 0, 0], [10, 0, 0]], [[3, 3, 3], [2, 2, 2]])
+    >>> np.round(e, 3).tolist()
+    [0.1, nan]
+    """
+    p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    t = np.asarray(truth, dtype=np.float64).reshape(-1, 3)
+    out = np.full(len(t), np.nan)
+    if not len(p) or not len(t):
+        return out
+    dist = np.linalg.norm(p[:, None, :] - t[None, :, :], axis=2)
+    nearest = dist.argmin(axis=0)
+    found = dist[nearest, np.arange(len(t))] <= max_distance_mm
+    true_size = np.asarray(truth_sizes, dtype=np.float64).reshape(-1, 3).mean(axis=1)
+    measured = np.asarray(sizes, dtype=np.float64).reshape(-1)[nearest]
+    out[found] = (measured / true_size - 1.0)[found]
+    return out
+
+
+def _size_note(flaws: list[dict], records: list[dict], max_distance_mm: float) -> str:
+    """The measured sizes of the found flaws against flaws.json, by kind, or ''."""
+    if not flaws or not records or any("size_mm" not in r for r in records):
+        return ""
+    errors = size_errors([f["position_mm"] for f in flaws],
+                         [np.nan if f.get("size_mm") is None else f["size_mm"] for f in flaws],
+                         [r["position_mm"] for r in records], [r["size_mm"] for r in records],
+                         max_distance_mm)
+    parts = []
+    for kind in dict.fromkeys(r.get("kind", "flaw") for r in records):
+        e = errors[[r.get("kind", "flaw") == kind for r in records]]
+        e = e[np.isfinite(e)]
+        if e.size:
+            parts.append(f"{kind}s {e.size}: median {np.median(e):+.0%}, "
+                         f"median |error| {np.median(np.abs(e)):.0%}")
+    return ("size of found flaws (equivalent diameter against the mean extent): "
+            + "; ".join(parts)) if parts else ""
+
+
 MAD_TO_SIGMA = 1.4826  # the standard deviation of a Gaussian is 1.4826 times its MAD
 
 
@@ -317,6 +379,8 @@ def _flaw_row(document, series, frames, truth, max_distance_mm) -> dict:
                       for n, flaw in zip(within.any(axis=1), flaws, strict=True))
         note = (f"3-D error of found flaws: max {max(s.errors_mm):.2f} mm, mean "
                 f"{np.mean(s.errors_mm):.2f} mm" if s.errors_mm else "")
+        sizes = _size_note(flaws, records, max_distance_mm)
+        note = "; ".join(n for n in (note, sizes) if n)
         tracked = tracked_candidates(document)
         missed = [explain_3d(*tracked, record, frames, max_distance_mm)
                   for record, hit in zip(records, within.any(axis=0), strict=True) if not hit]

@@ -14,6 +14,7 @@ from ..geometry.pose import Pose
 from .features import boxes_around, clip_boxes, region_features
 from .parameters import InspectionParameters
 from .potential import FrameEvidence
+from .sizing import flaw_diameter
 from .tracking import Track, inside_mask
 from .verification import joint_refit
 from .views import ViewSet
@@ -42,6 +43,11 @@ class Flaw:
         Frames between its first and last detection where it was not detected but lies in
         the casting (``params.fill_gaps``): its box there is the projection of its point.
     predicted_boxes : ndarray, (P, 4)
+    size_mm : float
+        Its equivalent diameter (:func:`~epiray.inspection.sizing.flaw_diameter`), mm; NaN
+        without flaw-free references, or where fewer than three views gave a width.
+    size_spread_mm : float
+        Half the interquartile range of that diameter over the views, mm.
     """
 
     id: int
@@ -54,6 +60,8 @@ class Flaw:
     position_sigma_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     predicted_frames: list = field(default_factory=list)
     predicted_boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    size_mm: float = float("nan")
+    size_spread_mm: float = float("nan")
 
 
 def merge_tracks(tracks: Sequence[Track], merge_px: float) -> list[list[int]]:
@@ -145,7 +153,8 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
 
     A merged flaw's point is triangulated from its per-view centres (weighted by the members'
     evidence) and then, with ``mean_references`` and ``params.joint_point``, fitted to the
-    windows of all its views at once, as its members' were.
+    windows of all its views at once, as its members' were. With ``mean_references`` every
+    flaw's size is measured on the images as read against them; without, it has none.
 
     Parameters
     ----------
@@ -181,7 +190,7 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
     for group in merge_tracks(accepted, params.merge_px):
         members = [accepted[i] for i in group]
         views = np.unique(np.concatenate([t.views for t in members]))
-        pixels, boxes = [], []
+        pixels, boxes, radii = [], [], []
         for k in views:
             hits = [(t.pixels[t.views == k][0], t.evidence[t.views == k][0]) for t in members
                     if k in t.views]
@@ -189,6 +198,7 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
             w = np.array([h[1] for h in hits])
             pixels.append((points * w[:, None]).sum(axis=0) / w.sum())
             radius = region_features(images[order[k]], points)["radius_px"]
+            radii.append(radius.max())
             b = boxes_around(points, radius, shape)
             boxes.append([b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max()])
         pixels = np.array(pixels)
@@ -203,6 +213,13 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
         flaw = Flaw(0, position, [order[k] for k in views], pixels,
                     np.array(boxes).reshape(-1, 4), rms, max(t.score for t in members),
                     viewset.position_sigma(views, position, residuals))
+        # The width's first guess: the members' scale, or a Gaussian of the detections'
+        # half-contrast radius (1.18 widths), whichever is larger.
+        start = max(float(np.median([t.features.get("scale", params.fit_sigma_px)
+                                     for t in members])), float(np.median(radii)) / 1.18)
+        flaw.size_mm, flaw.size_spread_mm = flaw_diameter(
+            viewset, raw, mean_references, views, pixels, position, start,
+            params.system_blur_px)
         if params.fill_gaps:
             _predict_gaps(viewset, evidence, order, views, flaw, params.completeness_margin_px)
         flaws.append(flaw)

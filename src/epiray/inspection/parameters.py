@@ -240,6 +240,13 @@ class InspectionParameters:
         residue of the part the score of a flaw (C0001's even frames: two 5-view tracks
         near (-122, 84, -46) mm scoring 17-19, elongation 1.5-1.8). 0: the score alone
         decides.
+    system_blur_px : float
+        The imaging system's unsharpness as a Gaussian sigma, px: the blur a flaw's image
+        has on top of its own shape, taken out when its size is measured
+        (:mod:`epiray.inspection.sizing`). 1.5: the intensifier unsharpness the simulator
+        gives its C0001-like system (``Detector.intensifier_sigma_px``); the focal spot
+        adds under 0.3 px there. A property of the system, not of a series: measure it
+        for another one (the edge spread of a thin plate's holes, for instance).
     """
 
     dark_fraction: float = 0.06
@@ -295,6 +302,7 @@ class InspectionParameters:
     weak_max_elongation: float = 1.5
     weak_min_contrast: float = 0.01
     weak_max_views: int = 5
+    system_blur_px: float = 1.5
 
     @property
     def outlier_px(self) -> float:

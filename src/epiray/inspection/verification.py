@@ -93,6 +93,7 @@ def verify_tracks(views: ViewSet, frames: Sequence[FrameEvidence], tracks: Seque
                                             params.centre_search_px)
                          for k, x in zip(track.views, track.pixels, strict=True)]
                 sigma = max(params.fit_sigma_px, float(np.median([f[1] for f in found])))
+                track.features["scale"] = sigma  # the start of its size's fit
                 window = fit_radius(sigma, 20)
                 track.pixels = fit_blob_centres([images[k] for k in track.views],
                                                 [f[0] for f in found], sigma, window)

@@ -5,7 +5,8 @@ Format::
     {"series": "...", "mode": "tracked" | "single-view", "frames": [1, 2, ...],
      "flaws": [{"id": 1, "position_mm": [X, Y, Z], "frames": [7, 8, ...],
                 "predicted_frames": [9], "reprojection_rms_px": 1.1,
-                "position_sigma_mm": [0.1, 0.1, 0.9], "score": 31.0}, ...],
+                "position_sigma_mm": [0.1, 0.1, 0.9], "size_mm": 3.2,
+                "size_spread_mm": 0.2, "score": 31.0}, ...],
      "detections": [{"frame": 7, "box": [x1, y1, x2, y2], "flaw": 1,
                      "predicted": false}, ...],
      "refused": [{"position_mm": [X, Y, Z], "frames": [3, 4, ...], "score": 9.1,
@@ -20,7 +21,9 @@ its box (``"predicted": true``) is the projection of its 3-D point (see
 ``InspectionParameters.fill_gaps``). ``refused`` lists the tracks the multiple-view
 verification refused, strongest first, each with the reason (what a missed flaw came
 closest to; ``epiray evaluate`` names it). ``flaws`` and ``refused`` are empty in
-single-view mode.
+single-view mode. ``size_mm`` is a flaw's equivalent diameter (the sphere that would show
+the same images; ``null`` where none could be measured) and ``size_spread_mm`` its spread
+over the views (see :mod:`epiray.inspection.sizing`).
 """
 
 from __future__ import annotations
@@ -72,6 +75,8 @@ def results_to_dict(result, *, mode: str = "tracked", series: str = "",
                           "reprojection_rms_px": _finite(round(flaw.reprojection_rms_px, 4)),
                           "position_sigma_mm": [_finite(round(float(v), 4))
                                                 for v in flaw.position_sigma_mm],
+                          "size_mm": _finite(round(float(flaw.size_mm), 3)),
+                          "size_spread_mm": _finite(round(float(flaw.size_spread_mm), 3)),
                           "score": round(float(flaw.score), 4)})
         for frame in result.frames:
             for box, owner, guess in zip(result.detections[frame],

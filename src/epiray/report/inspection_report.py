@@ -179,6 +179,13 @@ def positions_figure(result, volume, truth_positions=None):
     return fig
 
 
+def _size(flaw) -> str:
+    """A flaw's equivalent diameter and its spread over the views, or why there is none."""
+    if not np.isfinite(flaw.size_mm):
+        return "not measured"
+    return f"{flaw.size_mm:.1f} ± {flaw.size_spread_mm:.1f}"
+
+
 def _table(rows: list[list], header: list[str]) -> str:
     head = "".join(f"<th>{html.escape(str(h))}</th>" for h in header)
     body = "".join("<tr>" + "".join(f"<td>{html.escape(str(v))}</td>" for v in row) + "</tr>"
@@ -214,11 +221,11 @@ def inspection_report_html(series, result, *, volume, evaluation=None,
                          + "".join(f"<li>{html.escape(m)}</li>" for m in missed) + "</ul>")
     parts.append("<h2>Flaws</h2>" + _table(
         [[f.id, ", ".join(f"{v:.1f}" for v in f.position_mm),
-          ", ".join(f"{v:.1f}" for v in f.position_sigma_mm), f"{f.frames[0]}-{f.frames[-1]}",
-          len(f.frames), len(f.predicted_frames), f"{f.reprojection_rms_px:.2f}",
-          f"{f.score:.1f}"]
+          ", ".join(f"{v:.1f}" for v in f.position_sigma_mm), _size(f),
+          f"{f.frames[0]}-{f.frames[-1]}", len(f.frames), len(f.predicted_frames),
+          f"{f.reprojection_rms_px:.2f}", f"{f.score:.1f}"]
          for f in result.flaws],
-        ["id", "position (mm)", "std. dev. X, Y, Z (mm)", "frames", "views",
+        ["id", "position (mm)", "std. dev. X, Y, Z (mm)", "size (mm)", "frames", "views",
          "predicted in gaps", "RMS residual (px)", "score"]))
     refused = result.refused()
     if refused:

@@ -1,9 +1,10 @@
 """Box- and flaw-level evaluation: the matching rule and the counts, on hand-made cases; the
-matched-filter SNR of known flaw images on analytic ones."""
+matched-filter SNR of known flaw images on analytic ones; the errors of measured sizes."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -12,6 +13,7 @@ from epiray.inspection.evaluation import (
     evaluate_boxes,
     evaluate_flaws,
     matched_filter_snr,
+    size_errors,
 )
 
 
@@ -105,3 +107,14 @@ def test_matched_filter_snr_counts_only_the_mask_and_needs_pixels():
     # a window off the image, or over too few clutter pixels, has no SNR
     far = matched_filter_snr(signal, noise, [[500, 500], [99, 50]], [10, 1], mask)
     assert np.isnan(far).all()
+
+
+def test_size_errors_against_the_mean_extent_of_each_found_flaw():
+    truth = np.array([[0.0, 0.0, 0.0], [20.0, 0.0, 0.0], [40.0, 0.0, 0.0]])
+    extents = np.array([[2.0, 3.0, 4.0], [5.0, 5.0, 5.0], [3.0, 3.0, 3.0]])
+    # Found within 3 mm: the first (measured 3.3 mm), the second (not measured); the third
+    # has no flaw near it.
+    errors = size_errors([[0.5, 0.0, 0.0], [21.0, 1.0, 0.0], [60.0, 0.0, 0.0]],
+                         [3.3, np.nan, 3.0], truth, extents)
+    assert errors[0] == pytest.approx(0.1) and np.isnan(errors[1]) and np.isnan(errors[2])
+    assert np.isnan(size_errors(np.zeros((0, 3)), [], truth, extents)).all()

@@ -102,9 +102,18 @@ def test_every_third_frame_15_degrees_apart(c0001):
     assert s.recall >= 0.65 and s.precision >= 0.6
 
 
-def test_with_the_five_spokes_declared(c0001):
+@pytest.fixture(scope="module")
+def c0001_symmetric(c0001):
+    """C0001 inspected with its five spokes declared: all frames, and the even ones."""
+    params = InspectionParameters(symmetry_order=5)
+    even = [f for f in c0001.frames if not f % 2]
+    return (inspect_series(c0001, params)[0],
+            inspect_series(c0001, params, frames=even)[0], even)
+
+
+def test_with_the_five_spokes_declared(c0001, c0001_symmetric):
     # Each view judged against its symmetric copies (--symmetry 5), same global parameters.
-    result, _, _ = inspect_series(c0001, InspectionParameters(symmetry_order=5))
+    result = c0001_symmetric[0]
     truth = {f: c0001.ground_truth(f) for f in c0001.frames}
     s = evaluate_boxes(result.detections, truth)
     # Measured 0.980 / 0.980. With the plain local mean as the normaliser of the response
@@ -114,14 +123,26 @@ def test_with_the_five_spokes_declared(c0001):
     _assert_each_physical_flaw_found_once(c0001, result)
 
 
-def test_with_the_five_spokes_declared_on_the_even_frames(c0001):
+def test_with_the_five_spokes_declared_on_the_even_frames(c0001, c0001_symmetric):
     # 10 degree steps: a view weighs twice as much, and five views of a residue of the part
     # reach the score of a flaw; tracks that short must also look like one blob.
-    frames = [f for f in c0001.frames if not f % 2]
-    result, _, _ = inspect_series(c0001, InspectionParameters(symmetry_order=5), frames=frames)
+    _, result, frames = c0001_symmetric
     s = evaluate_boxes(result.detections, {f: c0001.ground_truth(f) for f in frames}, frames)
     # Measured 0.980 / 1.000; 0.980 / 0.787 with weak_max_views 0.
     assert s.recall >= 0.95 and s.precision >= 0.95
     refused = [t for t in result.refused() if t.reason.startswith("seen in 5 views")
                and np.linalg.norm(t.position - [-122.0, 84.0, -46.0]) < 6.0]
     assert len(refused) == 2 and all("not one blob" in t.reason for t in refused)
+
+
+def test_the_real_flaws_sizes_agree_between_all_frames_and_the_even_ones(c0001_symmetric):
+    # No true sizes for C0001; what can be checked is that views half as many (and half of
+    # them others) measure the same. Measured: all frames 1.83, 2.33, 6.16, 2.19, 4.16, 3.82
+    # mm; even frames within 4 % of each (odd frames too: 1.86 ... 3.76).
+    everything, even, _ = c0001_symmetric
+    assert len(everything.flaws) == 6
+    found = np.array([f.position_mm for f in even.flaws])
+    for flaw in everything.flaws:
+        other = even.flaws[int(np.linalg.norm(found - flaw.position_mm, axis=1).argmin())]
+        assert 1.0 < flaw.size_mm < 8.0 and flaw.size_spread_mm < 0.15 * flaw.size_mm
+        assert other.size_mm == pytest.approx(flaw.size_mm, rel=0.08)

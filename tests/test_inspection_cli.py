@@ -48,6 +48,7 @@ def test_inspect_then_evaluate(series_dir, tmp_path, capsys):
                                    capsys)
     assert code == 0, stderr
     assert "frames/s" in stdout
+    assert "size (mm)" in stdout and "depth sigma (mm)" in stdout  # the table of flaws
     doc = read_results(out)
     assert doc["mode"] == "tracked" and len(doc["flaws"]) == 3
     flaw = doc["flaws"][0]

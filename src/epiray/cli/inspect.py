@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -126,12 +127,30 @@ def inspect_command(
                     f"({len(result.frames) / elapsed:.1f} frames/s): {n_single} potential "
                     f"flaws, {len(result.flaws)} flaws tracked with {n_tracked} detections "
                     f"-> {output}", highlight=False)
+    if result.flaws and not single_view:
+        Console(width=120).print(_flaw_table(result.flaws))
     if report is not None:
         from ..report.inspection_report import write_inspection_report
 
         write_inspection_report(report, loaded, result, volume=given,
                                 truth=_truth_or_none(loaded))
         Console().print(f"report -> {report}", highlight=False)
+
+
+def _flaw_table(flaws) -> Table:
+    """The flaws found, one row each: where, how sure, how large, where seen."""
+    table = Table(title="flaws")
+    for column in ("id", "X, Y, Z (mm)", "depth sigma (mm)", "size (mm)", "frames", "views",
+                   "score"):
+        table.add_column(column, justify="left" if column == "X, Y, Z (mm)" else "right")
+    for flaw in flaws:
+        size = ("-" if math.isnan(flaw.size_mm)  # no flaw-free references: no size
+                else f"{flaw.size_mm:.1f} ± {flaw.size_spread_mm:.1f}")
+        table.add_row(str(flaw.id), ", ".join(f"{v:.1f}" for v in flaw.position_mm),
+                      f"{flaw.position_sigma_mm[2]:.1f}", size,
+                      f"{flaw.frames[0]}-{flaw.frames[-1]}", str(len(flaw.frames)),
+                      f"{flaw.score:.1f}")
+    return table
 
 
 def _truth_or_none(series):

@@ -244,9 +244,10 @@ class InspectionParameters:
         The imaging system's unsharpness as a Gaussian sigma, px: the blur a flaw's image
         has on top of its own shape, taken out when its size is measured
         (:mod:`epiray.inspection.sizing`). 1.5: the intensifier unsharpness the simulator
-        gives its C0001-like system (``Detector.intensifier_sigma_px``); the focal spot
-        adds under 0.3 px there. A property of the system, not of a series: measure it
-        for another one (the edge spread of a thin plate's holes, for instance).
+        gives its C0001-like system (``Detector.intensifier_sigma_px``); its focal spot's
+        0.35 px at the wheel add 0.04 px in quadrature. A property of the system, not of a
+        series: measure it for another one (the edge spread of a thin plate's holes, for
+        instance).
     """
 
     dark_fraction: float = 0.06

@@ -17,6 +17,7 @@ from .indexing import UNINDEXED, grow_grid
 from .model_fits import ModelFit, fit_cubic_plate, fit_linear_plate
 from .orientation import nominal_plate_pose, orient_grid
 from .plate import PlateSpec
+from .unsharpness import Unsharpness, hole_unsharpness
 
 MODELS = ("hyperbolic", "cubic", "linear")
 MIN_HOLES = 30  # a cubic (20 unknowns) plus a margin; the hyperbolic fit has 12-13
@@ -69,6 +70,9 @@ class PlateCalibration:
         Holes detected, and detections left out by the indexing (dust, off-grid).
     centroid_std : float
         RMS centroid standard deviation predicted from the image noise, px per coordinate.
+    unsharpness : Unsharpness or None
+        The system's blur measured on the holes
+        (:func:`~epiray.calibration.unsharpness.hole_unsharpness`).
     notes : list of str
     """
 
@@ -82,6 +86,7 @@ class PlateCalibration:
     detected: int = 0
     unindexed: int = 0
     centroid_std: float = float("nan")
+    unsharpness: Unsharpness | None = None
     notes: list = field(default_factory=list)
 
     @property
@@ -312,4 +317,6 @@ def calibrate_plate(image: np.ndarray, spec: PlateSpec, *, model: str = "hyperbo
                             images=[{"path": source, "sha256": image_hash(image)}],
                             detected=len(holes), unindexed=int((~ok).sum()),
                             centroid_std=float(np.sqrt(np.mean(holes.centroid_std[ok] ** 2))),
+                            unsharpness=hole_unsharpness(image, holes.centroids[ok],
+                                                         holes.areas[ok]),
                             notes=notes)

@@ -92,7 +92,8 @@ def inspect_command(
         "default: one per available core (the result does not depend on it)."),
     blur: float | None = typer.Option(
         None, "--blur", min=0.0, help="The imaging system's unsharpness (Gaussian sigma, "
-        "px), taken out of the flaws' measured sizes; default 1.5 (a C0001-like system)."),
+        "px), taken out of the flaws' measured sizes; `epiray calibrate` measures it on a "
+        "plate; default 1.5 (a C0001-like system)."),
 ):
     """Find the flaws of a casting in an X-ray sequence (multiple-view tracking)."""
     from ..inspection.series import inspect_series

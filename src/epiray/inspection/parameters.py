@@ -246,8 +246,8 @@ class InspectionParameters:
         (:mod:`epiray.inspection.sizing`). 1.5: the intensifier unsharpness the simulator
         gives its C0001-like system (``Detector.intensifier_sigma_px``); its focal spot's
         0.35 px at the wheel add 0.04 px in quadrature. A property of the system, not of a
-        series: measure it for another one (the edge spread of a thin plate's holes, for
-        instance).
+        series: ``epiray calibrate`` measures it on a plate's holes (calib.json's
+        ``unsharpness``, :mod:`epiray.calibration.unsharpness`).
     """
 
     dark_fraction: float = 0.06

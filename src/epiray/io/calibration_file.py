@@ -59,6 +59,8 @@ def calibration_to_dict(calibration) -> dict:
         "plate_pose": _pose_dict(calibration.plate_pose),
         "plate": calibration.spec.to_dict(),
         "residuals": {**fit.statistics(), "centroid_std_px": calibration.centroid_std},
+        "unsharpness": (None if calibration.unsharpness is None
+                        else calibration.unsharpness.to_dict()),
         "comparison": {k: f.statistics() for k, f in calibration.fits.items()},
         "detection": {"detected": calibration.detected, "unindexed": calibration.unindexed},
         "images": calibration.images,

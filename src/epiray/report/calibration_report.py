@@ -74,6 +74,15 @@ def _table(rows, header) -> str:
     return f"<table><tr>{head}</tr>{body}</table>"
 
 
+def _unsharpness(calibration) -> str:
+    """The system's blur measured on the holes, as a sentence (or why there is none)."""
+    u = calibration.unsharpness
+    if u is None or not np.isfinite(u.sigma_px):
+        return "The system's blur could not be measured on the holes."
+    return (f"System blur measured on the {u.holes} most central holes: sigma "
+            f"{u.sigma_px:.2f} &plusmn; {u.spread_px:.2f} px (<code>epiray inspect --blur</code>).")
+
+
 def calibration_report_html(calibration, *, image_size=None) -> str:
     """The HTML text of a calibration report (self-contained, figure embedded as PNG)."""
     fig = residual_figure(calibration, image_size=image_size)
@@ -101,7 +110,7 @@ td,th{{border:1px solid #bbb;padding:2px 8px;text-align:right}} img{{max-width:1
 <h1>Plate calibration ({html.escape(calibration.kind)} model)</h1>
 <p>{len(calibration.holes)} holes used of {calibration.detected} detected
 ({calibration.unindexed} off the grid); predicted centroid noise
-{calibration.centroid_std:.4f} px per coordinate.</p>
+{calibration.centroid_std:.4f} px per coordinate. {_unsharpness(calibration)}</p>
 <h2>Models compared</h2>{_table(compare, ("model", "RMS px", "max px", "RMS without outliers px",
                                       "outliers", "holes"))}
 <img src="data:image/png;base64,{_figure_png(fig)}" alt="residual vectors">

@@ -203,6 +203,28 @@ def superimposed(c0001, tmp_path_factory):
     return sim, series, result
 
 
+def test_superimposed_flaws_blurred_like_the_real_ones(c0001, tmp_path):
+    # With blur_px the flaw's gain is blurred before it is applied: its image spreads and
+    # its peak falls, while the grey value it adds over its neighbourhood stays (the blur
+    # keeps the integral). Without, the series is what the benchmark's seeds are.
+    frames = {}
+    for blur in (0.0, 1.5):
+        out = tmp_path / f"blur{blur}" / "C0001"
+        sim = superimpose_flaws(c0001, out, n_flaws=1, seed=4, blur_px=blur)
+        record = read_flaws(out / "flaws.json")[0]
+        frame = record["frames"][len(record["frames"]) // 2]
+        box = sim.flaws[0].box(c0001.model, c0001.pose(frame), c0001.image_size).astype(int)
+        rows, cols = slice(box[1] - 8, box[3] + 9), slice(box[0] - 8, box[2] + 9)
+        added = (load_gdxray(out).image(frame).astype(float)
+                 - c0001.image(frame).astype(float))[rows, cols]
+        frames[blur] = added
+    sharp, blurred = frames[0.0], frames[1.5]
+    # Measured (seed 4, a 2 mm pore): peak 6 -> 4 grey levels, sum 179 -> 169 (each of
+    # these 676 pixels rounded to a grey level: about +-7).
+    assert blurred.max() < 0.9 * sharp.max()
+    assert blurred.sum() == pytest.approx(sharp.sum(), rel=0.1)
+
+
 def test_superimposed_flaws_are_placed_visibly(superimposed):
     sim, _, _ = superimposed
     assert len(sim.flaws) == 6

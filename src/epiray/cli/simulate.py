@@ -161,6 +161,9 @@ def superimpose_command(
     gamma: float = typer.Option(0.5, help="Camera gamma assumed to linearise the grey scale."),
     energy: float | None = typer.Option(None, help="Effective energy, keV (default: the "
                                         "effective mu of the 100 kVp spectrum at 20 mm Al)."),
+    blur: float = typer.Option(0.0, min=0.0, help="Blur the flaws by the system's "
+                               "unsharpness (Gaussian sigma, px), as the real ones are; "
+                               "default 0: sharp."),
     overwrite: bool = typer.Option(False, help="Replace an existing series folder."),
 ):
     """Add synthetic 3-D flaws to a real series, consistently in every view."""
@@ -169,7 +172,7 @@ def superimpose_command(
     with progress_bar("superimposing") as progress:
         sim = superimpose_flaws(series, out, n_flaws=flaws, seed=seed,
                                 size_mm=(size_min, size_max), gamma=gamma, energy_kev=energy,
-                                overwrite=overwrite, progress=progress)
+                                blur_px=blur, overwrite=overwrite, progress=progress)
     n_boxes = sum(len(b) for b in sim.boxes.values())
     console.print(f"wrote {sim.path}: {len(sim.flaws)} synthetic flaws, {n_boxes} new boxes "
                   "(ground truth = original + synthetic)")

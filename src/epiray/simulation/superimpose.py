@@ -18,6 +18,7 @@ import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from ..geometry import Pose
@@ -88,7 +89,7 @@ def superimpose_flaws(series, out_dir, n_flaws: int = 5, seed: int = 0, *,
                       dark: float | None = None, region=None, metal_fraction: float = 0.8,
                       shrinkage_fraction: float = 0.25, fov: Detector | None = None,
                       name: str | None = None, min_views: int = 5,
-                      min_contrast: float = 3.0,
+                      min_contrast: float = 3.0, blur_px: float = 0.0,
                       overwrite: bool = False, progress=None) -> SimulatedSeries:
     """Add synthetic 3-D flaws to a real GDXray series and write it as a new series.
 
@@ -126,6 +127,10 @@ def superimpose_flaws(series, out_dir, n_flaws: int = 5, seed: int = 0, *,
         inspection's minimum) with an expected contrast of at least ``min_contrast`` grey
         levels at its centre (``(g - dark) (exp(gamma mu l) - 1)``, ``g`` the median grey of
         its box, ``l`` the chord through its centre): flaws nobody could see are not placed.
+    blur_px : float
+        Blur each flaw's transmission by the system's unsharpness (a Gaussian sigma, px)
+        before applying it, as the real flaws of the series are blurred; 0 (the default,
+        which the benchmark's seeds were generated with) adds them sharp.
 
     Returns
     -------
@@ -147,6 +152,8 @@ def superimpose_flaws(series, out_dir, n_flaws: int = 5, seed: int = 0, *,
                      else default_spectrum().effective_mu(material, 20.0))
     if not (np.isfinite(mu_per_mm) and mu_per_mm > 0 and gamma > 0):
         raise ValueError(f"need mu_per_mm > 0 and gamma > 0, got {mu_per_mm}, {gamma}")
+    if not blur_px >= 0:
+        raise ValueError(f"blur_px must be at least 0, got {blur_px}")
     first = images[frames[0]].astype(np.float64)
     dark = float(np.percentile(first, 0.5)) if dark is None else float(dark)
     opens = {f: float(np.percentile(im, 99)) for f, im in images.items()}
@@ -215,9 +222,14 @@ def superimpose_flaws(series, out_dir, n_flaws: int = 5, seed: int = 0, *,
                 if frame not in flaw_frames[flaw.flaw_id]:
                     continue
                 box = flaw.box(model, poses[frame], size)
-                rows, cols, length = void_length_patch(flaw, model, poses[frame], box, size)
+                rows, cols, length = void_length_patch(flaw, model, poses[frame], box, size,
+                                                       pad=2 + int(np.ceil(4 * blur_px)))
+                gain = np.exp(gamma * mu_per_mm * length)
+                if blur_px > 0:  # the system blurs the intensity: so the flaw's gain
+                    gain = cv2.GaussianBlur(gain, (0, 0), blur_px,
+                                            borderType=cv2.BORDER_REPLICATE)
                 g = grey[rows, cols]
-                grey[rows, cols] = dark + (g - dark) * np.exp(gamma * mu_per_mm * length)
+                grey[rows, cols] = dark + (g - dark) * gain
             top = 255 if images[frame].dtype == np.uint8 else 65535
             out_image = np.clip(np.rint(grey), 0, top).astype(images[frame].dtype)
             write_image(tmp / f"{name}_{frame:04d}.png", out_image)

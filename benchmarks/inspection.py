@@ -50,6 +50,7 @@ from epiray.inspection.concurrency import available_cores, thread_map
 from epiray.inspection.evaluation import FLAW_DISTANCE_MM, evaluate_series
 from epiray.inspection.parameters import InspectionParameters
 from epiray.io import load_gdxray
+from epiray.io.flaws import KIND_PLURALS
 from epiray.io.results import results_to_dict
 from timing import best_time, run_timed
 
@@ -57,7 +58,6 @@ REPEATS = 5
 FEW_VIEWS = 10  # a flaw in fewer frames entered or left the field at an end of the sequence
 SNR_BANDS = (50.0, 100.0)  # the true flaws' recall is also counted in these SNR bands
 SIZE_BANDS_MM = (3.0, 4.0, 5.0)  # ... and in these bands of their largest extent
-PLURAL = {"pore": "pores", "shrinkage": "shrinkage clusters"}  # flaws.json's kinds, printed
 # the found flaws' 3-D errors are counted by the depth sigma the inspection reports, mm
 SIGMA_Z_BANDS_MM = ((0.0, 0.5), (0.5, 1.0), (1.0, np.inf))
 PX_PER_MM = 4.2  # median magnification of C0001's flaws (and the simulated wheels'), px/mm
@@ -244,7 +244,7 @@ def _summary(name, total):
             for kind in sorted(set(kinds))), flush=True)
         if np.isfinite(sizes).any():
             for kind in sorted(set(kinds)):
-                plural = PLURAL.get(kind, kind)
+                plural = KIND_PLURALS.get(kind, kind)
                 of = kinds == kind
                 print(f"   {plural} by largest extent: "
                       + _size_bands(sizes[of], found[of], close[of]), flush=True)
@@ -270,9 +270,9 @@ def _size_accuracy(entries) -> str:
         e = np.array([err for k, err, _ in entries if k == kind], dtype=np.float64)
         ok = e[np.isfinite(e)]
         if not ok.size:
-            parts.append(f"{PLURAL.get(kind, kind)} none of {e.size} measured")
+            parts.append(f"{KIND_PLURALS.get(kind, kind)} none of {e.size} measured")
             continue
-        parts.append(f"{PLURAL.get(kind, kind)} {ok.size} of {e.size} found measured, median "
+        parts.append(f"{KIND_PLURALS.get(kind, kind)} {ok.size} of {e.size} found measured, median "
                      f"{np.median(ok):+.1%}, |error| median {np.median(np.abs(ok)):.1%}, 90 % "
                      f"{np.percentile(np.abs(ok), 90):.1%}")
     return ("size (equivalent diameter against the mean extent): " + "; ".join(parts))
@@ -434,7 +434,7 @@ def _save_pod_figure(path: Path, totals) -> None:
         of = [(size, found) for k, size, found, _ in entries
               if k == kind and np.isfinite(size)]
         if of:
-            groups[PLURAL.get(kind, kind)] = tuple(zip(*of, strict=True))
+            groups[KIND_PLURALS.get(kind, kind)] = tuple(zip(*of, strict=True))
     if not groups:
         print(f"no flaw sizes: {path} not written", flush=True)
         return

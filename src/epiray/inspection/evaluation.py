@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..io.flaws import KIND_PLURALS
 from .misses import explain_3d, explain_boxes, tracked_candidates
 
 IOU_MIN = 0.3
@@ -215,9 +216,6 @@ def size_errors(positions: np.ndarray, sizes: np.ndarray, truth: np.ndarray,
     return out
 
 
-_PLURAL = {"pore": "pores", "shrinkage": "shrinkage clusters"}  # flaws.json's kinds
-
-
 def _size_note(flaws: list[dict], records: list[dict], max_distance_mm: float) -> str:
     """The measured sizes of the found flaws against flaws.json, by kind, or ''."""
     if not flaws or not records or any("size_mm" not in r for r in records):
@@ -231,7 +229,8 @@ def _size_note(flaws: list[dict], records: list[dict], max_distance_mm: float) -
         e = errors[[r.get("kind", "flaw") == kind for r in records]]
         e = e[np.isfinite(e)]
         if e.size:
-            parts.append(f"{_PLURAL.get(kind, kind + 's')} {e.size}: median {np.median(e):+.0%}, "
+            name = KIND_PLURALS.get(kind, kind + "s")
+            parts.append(f"{name} {e.size}: median {np.median(e):+.0%}, "
                          f"median |error| {np.median(np.abs(e)):.0%}")
     return ("size of found flaws (equivalent diameter against the mean extent): "
             + "; ".join(parts)) if parts else ""

@@ -16,6 +16,8 @@ from .atomic import write_text_atomic
 from .json_file import read_json
 
 FLAWS_FILE = "flaws.json"
+# The kinds of flaw records, and how they are named in the plural when counted.
+KIND_PLURALS = {"pore": "pores", "shrinkage": "shrinkage clusters"}
 
 
 def write_flaws(path, flaws: list[dict]) -> None:

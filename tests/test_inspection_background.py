@@ -10,7 +10,7 @@ import pytest
 
 from epiray.geometry import HyperbolicModel
 from epiray.geometry.pose import Pose, rotation_z
-from epiray.inspection.background import copy_views, symmetric_backgrounds
+from epiray.inspection.background import copy_views, misalignment_px, symmetric_backgrounds
 from epiray.inspection.parameters import InspectionParameters
 from epiray.inspection.potential import analyse_frame, casting_mask, log_grey
 from epiray.inspection.structures import contrast_beside_copies
@@ -139,6 +139,54 @@ def test_a_copy_two_degrees_off_leaves_edges_that_the_blob_response_ignores(whee
     assert frame.sample(x)[0] > plain.sample(x)[0] + 2.0
 
 
+def test_misalignment_is_measured_along_the_slope():
+    # A copy off by (0.3, 0.4) px over a slope along x alone differs by 0.3 px of it; over
+    # the same slope with noise the median still gives it (the noise's own share is small
+    # where the slope is steep); a flat image has no steep pixel to tell by.
+    yy, xx = np.mgrid[:120, :160].astype(np.float32)
+    view = 8.0 * xx + 0.5 * np.sin(yy / 7.0)
+    copy = 8.0 * (xx - 0.3) + 0.5 * np.sin((yy - 0.4) / 7.0)
+    mask = np.ones(view.shape, bool)
+    assert misalignment_px(view, copy, mask) == pytest.approx(0.3, abs=0.01)
+    noisy = view + np.random.default_rng(0).normal(0.0, 0.5, view.shape).astype(np.float32)
+    assert misalignment_px(noisy, copy, mask) == pytest.approx(0.3, abs=0.03)
+    assert np.isnan(misalignment_px(np.zeros_like(view), np.zeros_like(view), mask))
+    copy[:, :80] = np.nan  # only where a copy covers the view and the mask holds
+    assert misalignment_px(view, copy, mask) == pytest.approx(0.3, abs=0.01)
+    assert np.isnan(misalignment_px(view, copy, mask & (xx < 78)))
+
+
+def test_the_reference_tolerates_the_misalignment_measured(wheel_views):
+    # Exact copies are off by the noise alone: the reference tolerates a fraction of a
+    # pixel, and the flaw keeps more of its contrast than under the whole pixel's dilation.
+    # A copy 2 degrees off, not aligned by the flow, is off by almost half a pixel along the
+    # slopes: the whole dilation.
+    model, poses, images, _, flaw = wheel_views
+    x, y = np.rint(model.project(flaw.position_mm[None], poses[0])[0]).astype(int)
+    peaks, refs = [], []
+    for factor in (4.45, 0.0):
+        _, masks, (ref, *_) = _difference(model, poses[:3], images[:3], max_offset_deg=0.5,
+                                          plane_z_mm=-15.0, align_px=0.0,
+                                          tolerance_factor=factor)
+        peaks.append(cv2.GaussianBlur(ref.difference, (0, 0), 2.0)[y - 1:y + 2, x - 1:x + 2]
+                     .max())
+        refs.append(ref)
+    # Measured: 0.053 px, tolerance 0.235 px, peak 5.67 against 5.37; the difference away
+    # from the flaw is biased by the max over copies: median -0.44 against -0.96.
+    tolerant, dilated = refs
+    assert tolerant.misalignment_px < 0.1 and tolerant.tolerance_px < 0.5
+    assert dilated.tolerance_px == 1.0
+    assert peaks[0] > peaks[1] + 0.2
+    inside = tolerant.valid & masks[0]
+    assert np.median(tolerant.difference[inside]) > np.median(dilated.difference[inside]) + 0.3
+    off, aligned = [_difference(model, [poses[0], poses[3]], [images[0], images[3]],
+                          max_offset_deg=3.0, plane_z_mm=-15.0, align_px=align)[2][0]
+              for align in (0.0, 4.0)]
+    # Measured: 0.42 px without the flow (tolerance 1), 0.13 px with it (0.57).
+    assert off.misalignment_px > 0.3 and off.tolerance_px == 1.0
+    assert aligned.misalignment_px < 0.2 and aligned.tolerance_px < 0.8
+
+
 def test_without_symmetry_there_is_no_reference(wheel_views):
     model, poses, images, _, _ = wheel_views
     assert _difference(model, poses[:3], images[:3], order=1, max_offset_deg=3.0,
@@ -164,7 +212,9 @@ def test_a_real_flaw_at_another_flaws_symmetric_place_keeps_its_contrast(wheel_v
     # the reference of view 0 (the brightest copy) holds the first flaw right on the
     # second, as for a ghost, and leaves little of it in the difference. Against the other
     # copy, free of the first flaw, the second keeps its whole contrast; at the same place
-    # without the second flaw there is nothing to keep.
+    # without the second flaw there is nothing to keep. (Under the whole pixel of dilation:
+    # with the tolerance measured on these exact copies, 0.24 px, the difference keeps none
+    # of the second flaw's contrast, -0.18 against 0.19, and there is no ratio to take.)
     model, poses, _, _, _ = wheel_views
     detector, wheel = Detector(), Wheel()
     pore = random_flaws(wheel, 1, np.random.default_rng(12), model=model, poses=poses[1:2],
@@ -180,7 +230,7 @@ def test_a_real_flaw_at_another_flaws_symmetric_place_keeps_its_contrast(wheel_v
         images = [render(model, part, p, detector=detector, seed=k)
                   for k, p in enumerate(poses[:3])]
         logs, _, refs = _difference(model, poses[:3], images, max_offset_deg=0.5,
-                                    plane_z_mm=-15.0, align_px=0.0)
+                                    plane_z_mm=-15.0, align_px=0.0, tolerance_factor=0.0)
         assert [c[:2] for c in refs[0].copies] == [(1, -1), (2, -2)]
         ratios.append(contrast_beside_copies(views, track, logs, refs, first.centre[None], 5,
                                              16.0))

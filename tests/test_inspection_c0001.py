@@ -121,6 +121,18 @@ def test_with_the_five_spokes_declared(c0001, c0001_symmetric):
     # not in the ground truth, is tracked through 21 views.
     assert s.recall >= 0.95 and s.precision >= 0.95
     _assert_each_physical_flaw_found_once(c0001, result)
+    # The copies are off the views by 0.18-0.35 px along the slopes (median 0.26): the
+    # references tolerate the whole pixel in all but a few views (0.81 the least).
+    off = [n["misalignment_px"] for n in result.references.values()]
+    tolerated = [n["tolerance_px"] for n in result.references.values()]
+    assert len(off) == len(c0001.frames)
+    assert 0.2 < np.median(off) < 0.32 and min(off) > 0.12 and max(off) < 0.45
+    assert np.median(tolerated) == 1.0 and min(tolerated) > 0.6
+    from epiray.io.results import results_to_dict
+
+    listed = results_to_dict(result)["references"]
+    assert [r["frame"] for r in listed] == c0001.frames
+    assert all(r["copies"] and r["misalignment_px"] > 0 for r in listed)
 
 
 def test_with_the_five_spokes_declared_on_the_even_frames(c0001, c0001_symmetric):

@@ -57,6 +57,7 @@ def test_inspect_then_evaluate(series_dir, tmp_path, capsys):
     assert all(0 < s < 20 for s in flaw["position_sigma_mm"])
     # No flaw-free references (no symmetry declared): no size is measured.
     assert flaw["size_mm"] is None and flaw["size_spread_mm"] is None
+    assert doc["references"] == [] and "references from" not in stdout
     assert all(set(d) == {"frame", "box", "flaw", "predicted"} for d in doc["detections"])
     # A predicted box is one of its flaw's predicted frames, never one it is detected in.
     frames = {f["id"]: (set(f["frames"]), set(f["predicted_frames"])) for f in doc["flaws"]}
@@ -70,6 +71,19 @@ def test_inspect_then_evaluate(series_dir, tmp_path, capsys):
     assert len(lines) == 2  # single view and tracked
     assert lines[1].count("1.000") == 2  # tracked recall and precision on this easy series
     assert "physical flaws" in stdout
+
+
+def test_the_console_line_on_the_references():
+    from types import SimpleNamespace
+
+    from epiray.cli.inspect import _references_line
+
+    notes = {1: {"copies": [15], "misalignment_px": 0.2, "tolerance_px": 0.89},
+             2: {"copies": [16, 30], "misalignment_px": 0.3, "tolerance_px": 1.0},
+             3: {"copies": [17], "misalignment_px": float("nan"), "tolerance_px": 1.0}}
+    line = _references_line(SimpleNamespace(references=notes, frames=[1, 2, 3, 4]))
+    assert line == ("references from symmetric copies in 3 of 4 views: copies off by "
+                    "0.25 px (median), 1.00 px tolerated (median)")
 
 
 def test_inspect_records_the_system_blur_it_was_given(series_dir, tmp_path, capsys):

@@ -119,9 +119,10 @@ def test_simulated_sequence_reports_no_structure_as_a_flaw(wheel_series):
     truth = np.array([r["position_mm"] for r in read_flaws(sim.path / "flaws.json")])
     found = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
     scores = evaluate_flaws(found, truth)
-    # Measured (10-degree steps: copies 2 deg off the 72-degree step): 2 of 6 flaws found,
-    # 0.0 and 1.1 mm off, nothing else reported.
-    assert scores.found >= 2 and scores.flaws == scores.correct
+    # Measured (10-degree steps: copies 2 deg off the 72-degree step): 4 of 6 flaws found,
+    # 0.02-0.33 mm off, nothing else reported (2 of 6 under the whole pixel of dilation,
+    # background_tolerance_factor 0).
+    assert scores.found >= 3 and scores.flaws == scores.correct
     assert all(e < 1.5 for e in scores.errors_mm)
     # Without the part's symmetry the pockets' corners are reported (10 of them).
     plain, _, _ = inspect_series(series, InspectionParameters(symmetry_order=1))
@@ -152,18 +153,18 @@ def test_simulated_half_turn_meets_the_targets(wheel_36):
     scores = evaluate_flaws(found, truth)
     boxes = evaluate_boxes(result.detections, {f: series.ground_truth(f) for f in series.frames})
     # Measured (seed 0): 6 of 6 flaws, none false; boxes R 0.975, P 0.987; 3-D error mean
-    # 0.54 mm, 5 of 6 within 1 mm, max 1.64 mm. With the centres of the difference images
+    # 0.54 mm, 5 of 6 within 1 mm, max 1.61 mm. With the centres of the difference images
     # alone (reference_centres off) the mean was 1.0 mm and the max 2.7 mm: a flaw over a
     # seam along an edge lost its part there. The max is the 7.9 mm pore, seen over 65
     # degrees: triangulated per-view centres put it 1.03 mm off, the joint point (a Gaussian
-    # of 6 px on its peaked profile) 1.64 mm; it brings two others closer (0.96 -> 0.38,
+    # of 6 px on its peaked profile) 1.61 mm; it brings two others closer (0.96 -> 0.38,
     # 0.55 -> 0.31 mm) and one further (0.56 -> 0.75), and on 51 series 6 more within 1 mm.
     assert scores.found == 6 and scores.flaws == scores.correct
     assert boxes.recall >= 0.95 and boxes.precision >= 0.95
     assert sum(e <= 1.0 for e in scores.errors_mm) >= 5 and max(scores.errors_mm) < 1.8
     # Each flaw reports its uncertainty: depth (Z) is the weak direction, by a few tenths of
     # a millimetre to a couple of millimetres, and it describes the depth error. Measured
-    # (seed 0): sigma_z 0.16-2.29 mm, every |error_z| under 1.05 sigma_z. Across the beam
+    # (seed 0): sigma_z 0.16-2.01 mm, every |error_z| under 1.05 sigma_z. Across the beam
     # the sigmas (0.02-0.26 mm) leave out the bias of the rim pore and the shrinkage cluster
     # (up to 5 sigma); on 104 series 96 % of the pores' depth errors are within 2 sigma_z.
     sigma_z = np.array([f.position_sigma_mm[2] for f in result.flaws])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import statistics
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -128,6 +129,8 @@ def inspect_command(
                     f"({len(result.frames) / elapsed:.1f} frames/s): {n_single} potential "
                     f"flaws, {len(result.flaws)} flaws tracked with {n_tracked} detections "
                     f"-> {output}", highlight=False)
+    if result.references:
+        Console().print(_references_line(result), highlight=False)
     if result.flaws and not single_view:
         Console(width=120).print(_flaw_table(result.flaws))
     if report is not None:
@@ -136,6 +139,17 @@ def inspect_command(
         write_inspection_report(report, loaded, result, volume=given,
                                 truth=_truth_or_none(loaded))
         Console().print(f"report -> {report}", highlight=False)
+
+
+def _references_line(result) -> str:
+    """One line on the symmetric references: how many views have one, how far their copies
+    are off (median of the measured) and how much the references tolerate."""
+    notes = list(result.references.values())
+    off = [n["misalignment_px"] for n in notes if math.isfinite(n["misalignment_px"])]
+    measured = f"copies off by {statistics.median(off):.2f} px (median), " if off else ""
+    tolerated = statistics.median(n["tolerance_px"] for n in notes)
+    return (f"references from symmetric copies in {len(notes)} of {len(result.frames)} "
+            f"views: {measured}{tolerated:.2f} px tolerated (median)")
 
 
 def _flaw_table(flaws) -> Table:

@@ -21,6 +21,18 @@ log images grey-dilated over a small square: a bright flaw must be brighter than
 and an edge misaligned by a pixel in either direction is covered. The plain mean of the
 copies is kept too: the background against which accepted flaws' centres are fitted, where
 the dilation's seams along edges would pull them.
+
+The dilation is as much as the copies need and no more. On a steep slope (the rim of a
+wheel, seen along its wall) a pixel of dilation raises the reference by more than a faint
+flaw's contrast, and the flaw vanishes from the difference. So each view's misalignment is
+measured (:func:`misalignment_px`: the median, over the casting's steep pixels, of the
+difference to the mean of the copies divided by the slope) and the reference tolerates
+``tolerance_factor`` times it, up to ``dilation_px``: it is the brightest copy raised that
+fraction of the way towards its dilation. A factor of 4.45 is three standard deviations of a
+Gaussian misalignment whose median absolute value is the one measured. Measured: C0001's
+views are off by 0.18-0.35 px (median 0.26), so they keep the full pixel nearly everywhere;
+the simulated wheel's by 0.08-0.20 px, which is mostly the noise's share, and they get about
+half a pixel.
 """
 
 from __future__ import annotations
@@ -38,6 +50,10 @@ from ..geometry.pose import Pose, rotation_z
 from .concurrency import thread_map
 
 _NONE = np.float32(-1e6)  # no copy here (far below any log image)
+# Slope (log units a pixel) from which a difference to the copies is mostly misalignment: a
+# quarter of a pixel there is twice the noise of a C0001 view (about 0.5).
+_STEEP_SLOPE = 4.0
+_MIN_STEEP_PIXELS = 200
 _FLOWS = threading.local()  # an OpenCV flow object keeps buffers: one per thread
 
 
@@ -69,12 +85,65 @@ class SymmetricBackground:
     mean_log_image : ndarray, float32, (H, W)
         The plain mean of the aligned copies (not dilated), NaN where none covers the
         pixel: what the view shows without flaws, edges where they are, for fitting centres.
+    misalignment_px : float
+        :func:`misalignment_px` of the view against ``mean_log_image``, px (NaN: too few
+        steep pixels to tell).
+    tolerance_px : float
+        The misalignment the reference tolerates, px (the dilation where it is not known).
     """
 
     valid: np.ndarray
     copies: list
     difference: np.ndarray
     mean_log_image: np.ndarray
+    misalignment_px: float = float("nan")
+    tolerance_px: float = 1.0
+
+
+def misalignment_px(log_image: np.ndarray, mean_reference: np.ndarray, mask: np.ndarray
+                    ) -> float:
+    """How far a view's aligned copies are off it along the part's slopes, where they are
+    steep.
+
+    Where the log image falls by ``g`` units a pixel, a copy off by ``e`` px along the slope
+    differs from the view by about ``g e``; a flaw or the noise adds to that, so the median
+    is taken. It is the part of the misalignment that matters: along an edge a copy may
+    slide without changing anything.
+
+    Parameters
+    ----------
+    log_image : ndarray, float32, (H, W)
+        The view's :func:`~epiray.inspection.potential.log_grey`.
+    mean_reference : ndarray, float32, (H, W)
+        The mean of its aligned copies, NaN where none covers the pixel.
+    mask : ndarray of bool, (H, W)
+        The view's casting mask.
+
+    Returns
+    -------
+    float
+        The median over the casting pixels whose reference slope is at least
+        ``_STEEP_SLOPE`` units a pixel of ``|view - reference| / slope``, px; NaN when fewer
+        than ``_MIN_STEEP_PIXELS`` are that steep.
+
+    Examples
+    --------
+    >>> xx = np.tile(np.arange(64, dtype=np.float32), (64, 1))
+    >>> view = 6.0 * xx  # a slope of 6 units a pixel
+    >>> copy = 6.0 * (xx - 0.3)  # the same, 0.3 px off
+    >>> round(misalignment_px(view, copy, np.ones((64, 64), bool)), 2)
+    0.3
+    """
+    covered = np.isfinite(mean_reference)
+    reference = np.where(covered, mean_reference, log_image).astype(np.float32)
+    # Sobel's 3x3 kernel weighs the central difference by 8: divided out, units a pixel.
+    slope = np.hypot(cv2.Sobel(reference, cv2.CV_32F, 1, 0, ksize=3),
+                     cv2.Sobel(reference, cv2.CV_32F, 0, 1, ksize=3)) / np.float32(8.0)
+    steep = mask & covered & (slope >= _STEEP_SLOPE)
+    steep[[0, -1], :] = steep[:, [0, -1]] = False  # Sobel's border is not a slope
+    if steep.sum() < _MIN_STEEP_PIXELS:
+        return float("nan")
+    return float(np.median(np.abs(log_image - reference)[steep] / slope[steep]))
 
 
 def copy_views(poses: Sequence[Pose], order: int, max_offset_deg: float
@@ -183,7 +252,8 @@ def _flow_at(grey_half: np.ndarray, copy_half: np.ndarray, coarse: np.ndarray,
 def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.ndarray],
                           poses: Sequence[Pose], model: ProjectionModel, order: int, *,
                           max_offset_deg: float, plane_z_mm: float, dilation_px: int = 1,
-                          align_px: float = 4.0, smooth_px: float = 12.0, grid_px: int = 16,
+                          tolerance_factor: float = 4.45, align_px: float = 4.0,
+                          smooth_px: float = 12.0, grid_px: int = 16,
                           threads: int | None = None) -> list[SymmetricBackground | None]:
     """The flaw-free reference of every view from its symmetric copies in the sequence.
 
@@ -202,8 +272,11 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
     plane_z_mm : float
         Depth (casting z, mm) of the plane on which the pixel map is exact.
     dilation_px : int
-        Half-side of the square over which each copy is grey-dilated (tolerated
-        misalignment, px).
+        Half-side of the square over which each copy is grey-dilated: the most misalignment
+        tolerated, px.
+    tolerance_factor : float
+        Each view's reference tolerates this many times its :func:`misalignment_px`, up to
+        ``dilation_px`` (0: always the whole dilation).
     align_px : float
         Largest correction of the map by the optical flow between the view and the warped
         copy, px (0: no correction). The part's axis is never exactly the manipulator's
@@ -247,6 +320,7 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
         if not copies:
             return None
         reference = np.full(shape, _NONE, np.float32)
+        brightest = np.full(shape, _NONE, np.float32)
         total, count = np.zeros(shape, np.float32), np.zeros(shape, np.float32)
         for c, step, _ in copies:
             mapped = _plane_map(model, poses[v], poses[c], step, order, pixels, plane_z_mm)
@@ -264,11 +338,22 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
             # NaN (off the copy's casting) must not win the max.
             warped[~covered] = _NONE
             reference = np.maximum(reference, cv2.dilate(warped, kernel))
+            brightest = np.maximum(brightest, warped)
+        mean = np.divide(total, count, out=np.full(shape, np.nan, np.float32), where=count > 0)
+        off = misalignment_px(log_images[v], mean, masks[v])
+        tolerance = float(dilation_px)
+        if tolerance_factor > 0 and np.isfinite(off):
+            tolerance = min(tolerance, tolerance_factor * off)
+        if tolerance < dilation_px:
+            # The brightest copy raised that fraction of the way to its dilation (the
+            # dilation alone where the copy's own casting ends within the square).
+            share = np.float32(tolerance / dilation_px)
+            reference = np.where(brightest > _NONE / 2,
+                                 brightest + share * (reference - brightest), reference)
         valid = reference > _NONE / 2
         difference = np.where(valid, log_images[v] - reference,
                               np.float32(0.0)).astype(np.float32, copy=False)
-        mean = np.divide(total, count, out=np.full(shape, np.nan, np.float32), where=count > 0)
-        return SymmetricBackground(valid, copies, difference, mean)
+        return SymmetricBackground(valid, copies, difference, mean, off, tolerance)
 
     copies_of = copy_views(poses, order, max_offset_deg)
     return thread_map(background_of, range(len(copies_of)), copies_of, threads=threads)

@@ -18,6 +18,8 @@ the ghost candidates of all of those and measured on 80-85; ``background_min_sco
 :mod:`epiray.inspection.potential`) were set on C0001 and all of those seeds and measured
 on 90-97, generated before; ``weak_max_views`` was set on C0001's even frames with the
 symmetry declared, checked on all of those seeds and measured on 100-107, generated
+before it; ``background_tolerance_factor`` was derived rather than chosen (three standard
+deviations), written on the rim pores of those seeds and measured on 110-117, generated
 before it (see ``docs/inspection.md``, ``benchmarks/inspection.py`` and the notes of
 issue 5).
 """
@@ -185,7 +187,16 @@ class InspectionParameters:
         the C0001 wheel's hub and spokes, where its flaws lie (it matters only for copies
         off the exact symmetry step).
     background_dilation_px : int
-        Tolerated misalignment of a copy, px (half-side of its grey dilation).
+        The most misalignment of a copy tolerated, px (half-side of its grey dilation).
+    background_tolerance_factor : float
+        Each view's reference tolerates this many times the misalignment measured between
+        it and its copies, up to ``background_dilation_px`` (0: always the whole dilation;
+        :func:`epiray.inspection.background.misalignment_px`). 4.45 is three standard
+        deviations of a Gaussian misalignment with the median measured; on a steep slope a
+        pixel of dilation too many hides a faint flaw. Derived, not tuned: C0001's views
+        (0.26 px) keep the whole pixel nearly everywhere, the simulated wheel's (0.11 px)
+        get about half of it; on the 104 synthetic series 583 flaws instead of 574, 10
+        false instead of 3 (docs/inspection.md, section 2).
     background_align_px : float
         Largest correction of a copy's pixel map by the smoothed optical flow to the view, px
         (0: none). A real part is not exactly symmetric about the manipulator's axis.
@@ -294,6 +305,7 @@ class InspectionParameters:
     copy_offset_deg: float = 3.0
     background_plane_z_mm: float = -15.0
     background_dilation_px: int = 1
+    background_tolerance_factor: float = 4.45
     background_align_px: float = 4.0
     background_sigmas_px: tuple = (1.5, 2.5, 4.0, 6.0, 9.0)
     background_local_clip: float = 3.0

@@ -55,6 +55,11 @@ class InspectionResult:
         Number of 3-D hypotheses from matched pairs.
     single_view_features : dict frame -> dict
         Features of the single-view potential flaws.
+    references : dict frame -> dict
+        For each view with a flaw-free reference from symmetric copies: ``copies`` (their
+        frames), ``misalignment_px`` (how far they are off the view, measured; NaN where
+        it cannot be) and ``tolerance_px`` (how much of it the reference tolerates; see
+        :mod:`epiray.inspection.background`).
     """
 
     frames: list
@@ -70,6 +75,7 @@ class InspectionResult:
     hypotheses: int = 0
     single_view_features: dict = field(repr=False, default_factory=dict)
     detection_predicted: dict = field(repr=False, default_factory=dict)
+    references: dict = field(repr=False, default_factory=dict)
 
     def is_predicted(self, frame: int) -> np.ndarray:
         """Whether each of a frame's boxes is predicted, bool (K,) (all False where
@@ -116,7 +122,9 @@ def view_references(log_images: Sequence[np.ndarray], masks: Sequence[np.ndarray
     return symmetric_backgrounds(
         log_images, masks, poses, model, params.symmetry_order,
         max_offset_deg=params.copy_offset_deg, plane_z_mm=params.background_plane_z_mm,
-        dilation_px=params.background_dilation_px, align_px=params.background_align_px,
+        dilation_px=params.background_dilation_px,
+        tolerance_factor=params.background_tolerance_factor,
+        align_px=params.background_align_px,
         threads=threads)
 
 
@@ -241,6 +249,9 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
                                               threads=threads)
     with_reference = any(bg is not None for bg in backgrounds)
     messages = _copy_messages(order, backgrounds, params.symmetry_order)
+    alignment = {f: {"copies": [order[c] for c, _, _ in bg.copies],
+                     "misalignment_px": bg.misalignment_px, "tolerance_px": bg.tolerance_px}
+                 for f, bg in zip(order, backgrounds, strict=True) if bg is not None}
     if with_reference:
         timings["references"] = time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -291,4 +302,4 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
         references if with_reference else None)
     return InspectionResult(order, flaws, detections, owner, single, tracks,
                             dict(zip(order, evidence, strict=True)), timings, messages, params,
-                            len(hyp), single_features, predicted)
+                            len(hyp), single_features, predicted, alignment)

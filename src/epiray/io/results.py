@@ -12,6 +12,8 @@ Format::
      "refused": [{"position_mm": [X, Y, Z], "frames": [3, 4, ...], "score": 9.1,
                   "reason": "..."}, ...],
      "skipped_frames": [{"frame": 5, "reason": "..."}],
+     "references": [{"frame": 7, "copies": [21, 35], "misalignment_px": 0.26,
+                     "tolerance_px": 1.0}, ...],
      "parameters": {...}}
 
 Boxes are in epiray's 0-based pixel coordinates (x = column). ``flaw`` is the id of the flaw
@@ -23,7 +25,11 @@ verification refused, strongest first, each with the reason (what a missed flaw 
 closest to; ``epiray evaluate`` names it). ``flaws`` and ``refused`` are empty in
 single-view mode. ``size_mm`` is a flaw's equivalent diameter (the sphere that would show
 the same images; ``null`` where none could be measured) and ``size_spread_mm`` its spread
-over the views (see :mod:`epiray.inspection.sizing`).
+over the views (see :mod:`epiray.inspection.sizing`). ``references`` lists the views
+judged against flaw-free references from the part's symmetric copies (none without a
+declared symmetry): the frames of their copies, how far those are off the view (px,
+measured; ``null`` where it cannot be) and how much of that the reference tolerates (see
+:mod:`epiray.inspection.background`).
 """
 
 from __future__ import annotations
@@ -98,6 +104,10 @@ def results_to_dict(result, *, mode: str = "tracked", series: str = "",
     return {"series": str(series), "mode": mode, "frames": [int(f) for f in result.frames],
             "flaws": flaws, "detections": detections, "refused": refused,
             "skipped_frames": [{"frame": int(f), "reason": str(r)} for f, r in (skipped or [])],
+            "references": [{"frame": int(f), "copies": [int(c) for c in note["copies"]],
+                            "misalignment_px": _finite(round(note["misalignment_px"], 4)),
+                            "tolerance_px": round(float(note["tolerance_px"]), 4)}
+                           for f, note in result.references.items()],
             "parameters": parameters or {}}
 
 

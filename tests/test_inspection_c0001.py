@@ -116,7 +116,8 @@ def test_with_the_five_spokes_declared(c0001, c0001_symmetric):
     result = c0001_symmetric[0]
     truth = {f: c0001.ground_truth(f) for f in c0001.frames}
     s = evaluate_boxes(result.detections, truth)
-    # Measured 0.980 / 0.980. With the plain local mean as the normaliser of the response
+    # Measured 0.980 / 0.990 (0.980 / 0.980 under a whole pixel of dilation in every
+    # view). With the plain local mean as the normaliser of the response
     # (background_local_clip 0) the precision is 0.808: a faint blob beside an opening,
     # not in the ground truth, is tracked through 21 views.
     assert s.recall >= 0.95 and s.precision >= 0.95

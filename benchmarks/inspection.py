@@ -47,7 +47,7 @@ import numpy as np
 
 from epiray.inspection import evaluate_boxes, inspect_series
 from epiray.inspection.concurrency import available_cores, thread_map
-from epiray.inspection.evaluation import FLAW_DISTANCE_MM, evaluate_series
+from epiray.inspection.evaluation import FLAW_DISTANCE_MM, evaluate_series, size_errors
 from epiray.inspection.parameters import InspectionParameters
 from epiray.io import load_gdxray
 from epiray.io.flaws import KIND_PLURALS
@@ -145,8 +145,6 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
                 total.setdefault("by_kind", []).extend(
                     zip(kinds, extents, found, nearest, strict=True))
             if true_extents is not None and kinds is not None:
-                from epiray.inspection.evaluation import size_errors
-
                 measured = size_errors([f.position_mm for f in result.flaws],
                                        [f.size_mm for f in result.flaws], truth_positions,
                                        true_extents)

@@ -10,8 +10,9 @@ Prints the best of a few repetitions (the machine is shared).
 
 ``--accuracy`` prints the figures of issue 5 instead: C0001 subsets (all, odd, even, 1-18,
 19-36; and all, odd, even with the wheel's five-fold symmetry declared), C0001 with
-superimposed flaws (six 2-6 mm flaws each, without and with the symmetry) and simulated
-wheel sequences (36 frames, six 2-8 mm flaws; they declare their symmetry): box and flaw
+superimposed flaws (six 2-6 mm flaws each, blurred by the system's unsharpness as real
+flaws are; without and with the symmetry) and simulated wheel sequences (36 frames, six
+2-8 mm flaws; they declare their symmetry): box and flaw
 level recall and precision, and the 3-D error of the found flaws (a true flaw is found
 within 3 mm), per series and summed over the seeds (also by kind of flaw, pores and
 shrinkage clusters, and by kind and largest extent: recall against size, the probability of
@@ -26,7 +27,8 @@ all the frames the flaw is in. A superimposed flaw's image is the superimposed f
 the original, a simulated one's a noise-free render with the flaws minus one without (about
 30 s a series).
 
-    ... --accuracy [--sup-seeds 0-3] [--sim-seeds 0-2] [--series-dir DIR] [--pod-figure PNG]
+    ... --accuracy [--sup-seeds 0-3] [--sim-seeds 0-2] [--sup-blur PX] [--series-dir DIR]
+        [--pod-figure PNG]
 
 ``docs/inspection.md`` gives the figures of every seed group, the first of them
 ``--sup-seeds 0-13,20-23,30-33 --sim-seeds 0-13,20-23,30-33`` (about 40 minutes, most of it
@@ -52,6 +54,7 @@ from epiray.inspection.parameters import InspectionParameters
 from epiray.io import load_gdxray
 from epiray.io.flaws import KIND_PLURALS
 from epiray.io.results import results_to_dict
+from epiray.simulation.detector import Detector
 from timing import best_time, run_timed
 
 REPEATS = 5
@@ -64,6 +67,10 @@ PX_PER_MM = 4.2  # median magnification of C0001's flaws (and the simulated whee
 SYMMETRIC = InspectionParameters(symmetry_order=5)
 FLAWS_PER_SERIES = 6
 SUPERIMPOSED_SIZE_MM = (2.0, 6.0)
+# Superimposed flaws are blurred by the simulator's intensifier unsharpness, as the real
+# flaws of C0001 are (and as the simulated wheels' flaws are rendered): sharp ones stand
+# out more than any real flaw of their size (--sup-blur 0 gives them, as earlier stops did).
+SUPERIMPOSED_BLUR_PX = Detector().intensifier_sigma_px
 SIMULATED_SIZE_MM = (2.0, 8.0)
 
 
@@ -441,7 +448,7 @@ def _save_pod_figure(path: Path, totals) -> None:
 
 
 def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None,
-             pod_path: Path | None = None) -> None:
+             pod_path: Path | None = None, sup_blur_px: float = SUPERIMPOSED_BLUR_PX) -> None:
     from epiray.io.flaws import read_flaws
     from epiray.simulation import simulate_wheel_sequence, superimpose_flaws
 
@@ -463,10 +470,12 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None,
             totals: dict[str, dict] = {"": {}, ", symmetry 5": {}}
             original = _reference_differences(series) if sup_seeds else {}
             for seed in sup_seeds:
-                out = Path(tmp) / f"sup{seed}" / "C0001"
+                # A kept series is reused only with the blur it was made with.
+                blurred = f"-blur{sup_blur_px:g}" if sup_blur_px > 0 else ""
+                out = Path(tmp) / f"sup{seed}{blurred}" / "C0001"
                 if not (out / "flaws.json").is_file():
                     superimpose_flaws(series, out, n_flaws=FLAWS_PER_SERIES, seed=seed,
-                                      size_mm=SUPERIMPOSED_SIZE_MM)
+                                      size_mm=SUPERIMPOSED_SIZE_MM, blur_px=sup_blur_px)
                 sup = load_gdxray(out)
                 records = read_flaws(out / "flaws.json")
                 truth, counted_by = _truth(records)
@@ -504,6 +513,10 @@ def main() -> None:
     parser.add_argument("--sim-seeds", type=_seeds, default=_seeds("0-2"))
     parser.add_argument("--series-dir", type=Path, default=None,
                         help="keep the generated series here (and reuse them)")
+    parser.add_argument("--sup-blur", type=float, default=SUPERIMPOSED_BLUR_PX,
+                        help="Gaussian sigma the superimposed flaws are blurred by, px "
+                             f"(default {SUPERIMPOSED_BLUR_PX:g}, the system's unsharpness; "
+                             "0: sharp)")
     parser.add_argument("--pod-figure", type=Path, default=None,
                         help="with --accuracy: write the POD curves of the superimposed "
                              "(symmetry declared) and simulated flaws to this PNG")
@@ -511,7 +524,10 @@ def main() -> None:
     root = os.environ.get("EPIRAY_GDXRAY")
     path = Path(root) / "C0001" if root else None
     if args.accuracy:
-        accuracy(path, args.sup_seeds, args.sim_seeds, args.series_dir, args.pod_figure)
+        if not args.sup_blur >= 0:
+            parser.error(f"--sup-blur must be at least 0, got {args.sup_blur}")
+        accuracy(path, args.sup_seeds, args.sim_seeds, args.series_dir, args.pod_figure,
+                 args.sup_blur)
         return
     with tempfile.TemporaryDirectory() as tmp:
         if path is None or not path.is_dir():

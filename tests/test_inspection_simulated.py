@@ -198,7 +198,8 @@ def test_simulated_half_turn_measures_the_pores_sizes(wheel_36):
 @pytest.fixture(scope="module")
 def superimposed(c0001, tmp_path_factory):
     out = tmp_path_factory.mktemp("sup") / "C0001"
-    sim = superimpose_flaws(c0001, out, n_flaws=6, seed=0, size_mm=(2.0, 6.0))
+    # Blurred by the simulated system's unsharpness, as real flaws are (and the benchmark's).
+    sim = superimpose_flaws(c0001, out, n_flaws=6, seed=0, size_mm=(2.0, 6.0), blur_px=1.5)
     series = load_gdxray(out)
     result, _, _ = inspect_series(series)
     return sim, series, result
@@ -207,7 +208,7 @@ def superimposed(c0001, tmp_path_factory):
 def test_superimposed_flaws_blurred_like_the_real_ones(c0001, tmp_path):
     # With blur_px the flaw's gain is blurred before it is applied: its image spreads and
     # its peak falls, while the grey value it adds over its neighbourhood stays (the blur
-    # keeps the integral). Without, the series is what the benchmark's seeds are.
+    # keeps the integral). Sharp flaws stand out more than real ones of their size.
     frames = {}
     for blur in (0.0, 1.5):
         out = tmp_path / f"blur{blur}" / "C0001"
@@ -237,8 +238,8 @@ def test_superimposed_c0001_box_level(superimposed):
     _, series, result = superimposed
     truth = {f: series.ground_truth(f) for f in series.frames}
     s = evaluate_boxes(result.detections, truth)
-    # Measured (seed 0): recall 0.898, precision 0.981.
-    assert s.recall >= 0.87 and s.precision >= 0.97
+    # Measured (seed 0): recall 0.819, precision 0.980 (sharp flaws: 0.898, 0.981).
+    assert s.recall >= 0.79 and s.precision >= 0.97
 
 
 def test_superimposed_c0001_flaws_and_3d_error(c0001, superimposed):
@@ -246,8 +247,9 @@ def test_superimposed_c0001_flaws_and_3d_error(c0001, superimposed):
     truth = np.array([f.position_mm for f in sim.flaws])
     found = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
     scores = evaluate_flaws(found, truth)
-    # Measured (seed 0): 3 of 6 synthetic flaws, 3-D error mean 0.52, max 0.88 mm.
-    assert scores.found >= 3
+    # Measured (seed 0): 2 of 6 synthetic flaws, 3-D error mean 0.48, max 0.57 mm (sharp
+    # flaws: 3 of 6, 0.52 and 0.88 mm); without the symmetry the faint ones escape.
+    assert scores.found >= 2
     assert np.mean(scores.errors_mm) < 0.8 and max(scores.errors_mm) < 1.2
     # The six real flaws of C0001 are still found, and every reported flaw follows
     # ground-truth boxes (real or synthetic) in most of its views.
@@ -274,7 +276,7 @@ def test_superimposed_c0001_with_the_wheel_symmetry_declared(c0001, superimposed
     found = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
     scores = evaluate_flaws(found, truth)
     boxes = evaluate_boxes(result.detections, {f: series.ground_truth(f) for f in series.frames})
-    # Measured (seed 0): 6 of 6, 3-D error mean 0.64, max 0.97 mm; boxes R 0.983, P 0.989.
+    # Measured (seed 0): 6 of 6, 3-D error mean 0.49, max 0.78 mm; boxes R 0.977, P 0.989.
     assert scores.found >= 5 and sum(e <= 1.0 for e in scores.errors_mm) >= 5
     assert boxes.recall >= 0.95 and boxes.precision >= 0.98
 

@@ -91,6 +91,19 @@ def test_superimpose_command(c0001_path, tmp_path):
                                  "--flaws", "2", "--seed", "3"])
     assert result.exit_code == 0, result.output
     assert len(json.loads((out / "flaws.json").read_text())) == 2
+    # By default the flaws are blurred by the simulated system's unsharpness (1.5 px), as
+    # real ones are; --blur 0 adds them sharp.
+    records = json.loads((out / "flaws.json").read_text())
+    name = f"C0001_{records[0]['frames'][len(records[0]['frames']) // 2]:04d}.png"
+    images = {}
+    for blur in ("1.5", "0"):
+        result = runner.invoke(app, ["simulate", "superimpose", str(c0001_path), "--out",
+                                     str(tmp_path / blur), "--flaws", "2", "--seed", "3",
+                                     "--blur", blur])
+        assert result.exit_code == 0, result.output
+        images[blur] = read_image(tmp_path / blur / name)
+    np.testing.assert_array_equal(read_image(out / name), images["1.5"])
+    assert (images["0"] != images["1.5"]).any()
 
 
 @pytest.mark.parametrize("frame", [1])

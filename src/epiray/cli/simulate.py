@@ -161,14 +161,17 @@ def superimpose_command(
     gamma: float = typer.Option(0.5, help="Camera gamma assumed to linearise the grey scale."),
     energy: float | None = typer.Option(None, help="Effective energy, keV (default: the "
                                         "effective mu of the 100 kVp spectrum at 20 mm Al)."),
-    blur: float = typer.Option(0.0, min=0.0, help="Blur the flaws by the system's "
-                               "unsharpness (Gaussian sigma, px), as the real ones are; "
-                               "default 0: sharp."),
+    blur: float | None = typer.Option(None, min=0.0, help="Blur the flaws by the system's "
+                                      "unsharpness (Gaussian sigma, px), as the real ones "
+                                      "are; default the simulated system's (1.5 px), 0: "
+                                      "sharp."),
     overwrite: bool = typer.Option(False, help="Replace an existing series folder."),
 ):
     """Add synthetic 3-D flaws to a real series, consistently in every view."""
-    from ..simulation import superimpose_flaws
+    from ..simulation import Detector, superimpose_flaws
 
+    if blur is None:  # sharp flaws stand out more than any real flaw of their size
+        blur = Detector().intensifier_sigma_px
     with progress_bar("superimposing") as progress:
         sim = superimpose_flaws(series, out, n_flaws=flaws, seed=seed,
                                 size_mm=(size_min, size_max), gamma=gamma, energy_kev=energy,

@@ -129,8 +129,9 @@ def superimpose_flaws(series, out_dir, n_flaws: int = 5, seed: int = 0, *,
         its box, ``l`` the chord through its centre): flaws nobody could see are not placed.
     blur_px : float
         Blur each flaw's transmission by the system's unsharpness (a Gaussian sigma, px)
-        before applying it, as the real flaws of the series are blurred; 0 (the default,
-        which the benchmark's seeds were generated with) adds them sharp.
+        before applying it, as the real flaws of the series are blurred; 0 (the default)
+        adds them sharp. ``epiray simulate superimpose`` and the benchmark blur them by the
+        simulated system's unsharpness (``Detector().intensifier_sigma_px``, 1.5 px).
 
     Returns
     -------

@@ -10,22 +10,21 @@ Prints the best of a few repetitions (the machine is shared).
 
 ``--accuracy`` prints the figures of issue 5 instead: C0001 subsets (all, odd, even, 1-18,
 19-36; and all, odd, even with the wheel's five-fold symmetry declared), C0001 with
-superimposed flaws (six 2-6 mm flaws each, blurred by the system's unsharpness as real
-flaws are; without and with the symmetry) and simulated wheel sequences (36 frames, six
-2-8 mm flaws; they declare their symmetry): box and flaw
-level recall and precision, and the 3-D error of the found flaws (a true flaw is found
-within 3 mm), per series and summed over the seeds (also by kind of flaw, pores and
-shrinkage clusters, and by kind and largest extent: recall against size, the probability of
-detection of NDT, with the hit/miss POD curve's a90 and a90/95), with the missed flaws
-counted by what came closest to them (``epiray evaluate``'s lines: nothing tracked, an
-accepted flaw beyond 3 mm, or a refused track by its reason), and how well the 3-D
-uncertainty each flaw reports (``position_sigma_mm``) describes its error. The true flaws
-are also counted by how detectable they are: the SNR a matched filter knowing each flaw's
-exact image would reach against the clutter the detector faces there (the frame's
-difference to its flaw-free reference from the symmetric copies, without the flaw), over
-all the frames the flaw is in. A superimposed flaw's image is the superimposed frame minus
-the original, a simulated one's a noise-free render with the flaws minus one without (about
-30 s a series).
+superimposed flaws (six 2-6 mm flaws each, blurred by the system's unsharpness as real flaws
+are; without and with the symmetry) and simulated wheel sequences (36 frames, six 2-8 mm
+flaws; they declare their symmetry): box and flaw level recall and precision, and the 3-D
+error of the found flaws (a true flaw is found within 3 mm), per series and summed over the
+seeds (also by kind of flaw, pores and shrinkage clusters, and by kind and largest extent:
+recall against size, the probability of detection of NDT, with the hit/miss POD curve's a90
+and a90/95), with the missed flaws counted by what came closest to them (``epiray
+evaluate``'s lines: nothing tracked, an accepted flaw beyond 3 mm, or a refused track by its
+reason), and how well the 3-D uncertainty each flaw reports (``position_sigma_mm``)
+describes its error. The true flaws are also counted by how detectable they are: the SNR a
+matched filter knowing each flaw's exact image would reach against the clutter the detector
+faces there (the frame's difference to its flaw-free reference from the symmetric copies,
+without the flaw), over all the frames the flaw is in. A superimposed flaw's image is the
+superimposed frame minus the original, a simulated one's a noise-free render with the flaws
+minus one without (about 30 s a series).
 
     ... --accuracy [--sup-seeds 0-3] [--sim-seeds 0-2] [--sup-blur PX] [--series-dir DIR]
         [--pod-figure PNG]

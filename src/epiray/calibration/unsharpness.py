@@ -46,10 +46,14 @@ class Unsharpness:
     spread_px: float
     holes: int
 
+    @property
+    def measured(self) -> bool:
+        """Whether enough holes were fitted to give a blur."""
+        return bool(np.isfinite(self.sigma_px))
+
     def to_dict(self) -> dict:
-        finite = np.isfinite(self.sigma_px)
-        return {"sigma_px": float(self.sigma_px) if finite else None,
-                "spread_px": float(self.spread_px) if finite else None,
+        return {"sigma_px": float(self.sigma_px) if self.measured else None,
+                "spread_px": float(self.spread_px) if self.measured else None,
                 "holes": int(self.holes)}
 
 

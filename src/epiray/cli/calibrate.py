@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -69,7 +68,7 @@ def calibrate(
         console.print(f"{kind:>10}: RMS {fit.rms:.4f} px, max {fit.max:.4f} px; without "
                       f"{stats['outliers']} outlier(s) RMS {stats['rms_inliers_px']:.4f} px")
     console.print(f"{len(cal.holes)} holes used of {cal.detected} detected; wrote {output}")
-    if cal.unsharpness is not None and not math.isnan(cal.unsharpness.sigma_px):
+    if cal.unsharpness is not None and cal.unsharpness.measured:
         console.print(f"system blur on the {cal.unsharpness.holes} most central holes: sigma "
                       f"{cal.unsharpness.sigma_px:.2f} px (epiray inspect --blur)",
                       highlight=False)

@@ -77,7 +77,7 @@ def _table(rows, header) -> str:
 def _unsharpness(calibration) -> str:
     """The system's blur measured on the holes, as a sentence (or why there is none)."""
     u = calibration.unsharpness
-    if u is None or not np.isfinite(u.sigma_px):
+    if u is None or not u.measured:
         return "The system's blur could not be measured on the holes."
     return (f"System blur measured on the {u.holes} most central holes: sigma "
             f"{u.sigma_px:.2f} &plusmn; {u.spread_px:.2f} px (<code>epiray inspect --blur</code>).")

@@ -24,7 +24,10 @@ matched filter knowing each flaw's exact image would reach against the clutter t
 faces there (the frame's difference to its flaw-free reference from the symmetric copies,
 without the flaw), over all the frames the flaw is in. A superimposed flaw's image is the
 superimposed frame minus the original, a simulated one's a noise-free render with the flaws
-minus one without (about 30 s a series).
+minus one without (about 30 s a series). And by the inspection's own evidence: each true
+flaw's combined evidence (Fisher's method over the views its point projects into the casting
+in), found and missed, against the same measure at the tracks the inspection refused more
+than 10 mm from every flaw, the clutter a flaw has to stand out of.
 
     ... --accuracy [--sup-seeds 0-3] [--sim-seeds 0-2] [--sup-blur PX] [--series-dir DIR]
         [--pod-figure PNG]
@@ -62,6 +65,7 @@ SNR_BANDS = (50.0, 100.0)  # the true flaws' recall is also counted in these SNR
 SIZE_BANDS_MM = (3.0, 4.0, 5.0)  # ... and in these bands of their largest extent
 # the found flaws' 3-D errors are counted by the depth sigma the inspection reports, mm
 SIGMA_Z_BANDS_MM = ((0.0, 0.5), (0.5, 1.0), (1.0, np.inf))
+CLUTTER_MM = 10.0  # a refused track this far from every true flaw is the part's clutter
 PX_PER_MM = 4.2  # median magnification of C0001's flaws (and the simulated wheels'), px/mm
 SYMMETRIC = InspectionParameters(symmetry_order=5)
 FLAWS_PER_SERIES = 6
@@ -158,6 +162,11 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
                     (kind, error, bool(hit)) for kind, error, hit
                     in zip(kinds, measured, found, strict=True) if hit)
             total.setdefault("missed", []).extend(_missed_kinds(series, result))
+            if kinds is not None:
+                truth_evidence, clutter = _combined_evidence(series, result, truth_positions)
+                total.setdefault("combined", []).extend(
+                    zip(kinds, found, truth_evidence, strict=True))
+                total.setdefault("clutter", []).extend(clutter)
             total.setdefault("uncertainty", []).extend(
                 _uncertainty(result, truth_positions, distance, kinds))
     print(text, flush=True)
@@ -177,6 +186,68 @@ def _missed_kinds(series, result) -> list[str]:
             else:  # "score 9.1 (< 14.0) and not one blob: ..." -> "score # (< #) and ..."
                 kinds.append(re.sub(r"\d+(\.\d+)?%?", "#", near["reason"].split(":")[0]))
     return kinds
+
+
+def _combined_evidence(series, result, truth_positions) -> tuple[np.ndarray, list[float]]:
+    """The combined evidence (:func:`~epiray.inspection.evaluation.combined_evidence`) at
+    each true flaw's point, (F,), and at the refused tracks that scored at least
+    ``weak_score`` more than ``CLUTTER_MM`` from every true flaw and off the ground-truth
+    boxes (real flaws of C0001) in most of their views: what a flaw has to stand out of."""
+    from epiray.inspection.evaluation import combined_evidence
+    from epiray.inspection.views import ViewSet
+
+    views = ViewSet(series.model, [series.pose(f) for f in result.frames])
+    frames = [result.evidence[f] for f in result.frames]
+    truth = np.asarray(truth_positions, dtype=np.float64).reshape(-1, 3)
+    refused = []
+    for track in result.tracks:
+        if (track.accepted or track.score < result.parameters.weak_score
+                or not np.isfinite(track.position).all()
+                or (len(truth) and np.linalg.norm(truth - track.position, axis=1).min()
+                    <= CLUTTER_MM)):
+            continue
+        in_box = [_inside_any(x, series.ground_truth(result.frames[k]))
+                  for k, x in zip(track.views, track.pixels, strict=True)]
+        if not np.mean(in_box) >= 0.5:
+            refused.append(track.position)
+    points = np.vstack([truth, np.reshape(refused, (-1, 3))])
+    evidence, _ = combined_evidence(views, frames, points)
+    return evidence[:len(truth)], evidence[len(truth):].tolist()
+
+
+def _inside_any(pixel, boxes) -> bool:
+    """Whether a pixel ``(x, y)`` lies inside any of the boxes ``(K, 4)``."""
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    return bool(((boxes[:, 0] <= pixel[0]) & (pixel[0] <= boxes[:, 2])
+                 & (boxes[:, 1] <= pixel[1]) & (pixel[1] <= boxes[:, 3])).any())
+
+
+def _evidence_text(entries, clutter) -> str:
+    """Median combined evidence of the true flaws by kind, found and missed, against the
+    refused tracks' distribution, and how many missed flaws stand above its 90 %."""
+    clutter = np.asarray(clutter, dtype=np.float64)
+    clutter = clutter[np.isfinite(clutter)]
+    kinds = np.array([k for k, _, _ in entries])
+    found = np.array([bool(f) for _, f, _ in entries])
+    evidence = np.array([e for _, _, e in entries], dtype=np.float64)
+    parts = []
+    for kind in sorted(set(kinds)):
+        texts = []
+        for label, which in (("found", found), ("missed", ~found)):
+            of = (kinds == kind) & which & np.isfinite(evidence)
+            if of.any():
+                texts.append(f"{label} {np.median(evidence[of]):.1f} ({of.sum()})")
+        parts.append(f"{KIND_PLURALS.get(kind, kind)} " + ", ".join(texts))
+    text = ("combined evidence (Fisher over the views in the casting, median): "
+            + "; ".join(parts))
+    if clutter.size:
+        q50, q90, q99 = np.percentile(clutter, [50, 90, 99])
+        missed = evidence[~found & np.isfinite(evidence)]
+        text += (f"; refused tracks >= {SYMMETRIC.weak_score:g} more than {CLUTTER_MM:g} mm "
+                 f"from every flaw ({clutter.size}): median {q50:.1f}, 90 % {q90:.1f}, 99 % "
+                 f"{q99:.1f}; missed flaws above their 90 %: {(missed > q90).sum()} of "
+                 f"{missed.size}")
+    return text
 
 
 def _uncertainty(result, truth_positions, dist, kinds=None) -> list[tuple]:
@@ -260,6 +331,8 @@ def _summary(name, total):
     if total.get("uncertainty"):
         for line in _calibration(total["uncertainty"]):
             print("   " + line, flush=True)
+    if total.get("combined"):
+        print("   " + _evidence_text(total["combined"], total.get("clutter", [])), flush=True)
     if total.get("missed"):
         kinds = Counter(total["missed"]).most_common()
         print("   missed, what came closest: " + "; ".join(f"{n} {k}" for k, n in kinds),

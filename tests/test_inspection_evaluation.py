@@ -1,5 +1,6 @@
 """Box- and flaw-level evaluation: the matching rule and the counts, on hand-made cases; the
-matched-filter SNR of known flaw images on analytic ones; the errors of measured sizes."""
+matched-filter SNR of known flaw images on analytic ones; the errors of measured sizes; the
+combined evidence of points against SciPy's Fisher method."""
 
 from __future__ import annotations
 
@@ -7,14 +8,20 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.stats import combine_pvalues
 
+from epiray import HyperbolicModel
 from epiray.inspection.evaluation import (
     box_matches,
+    combined_evidence,
     evaluate_boxes,
     evaluate_flaws,
     matched_filter_snr,
     size_errors,
 )
+from epiray.inspection.potential import MAX_EVIDENCE, FrameEvidence
+from epiray.inspection.views import ViewSet
+from inspection_synth import synthetic_poses
 
 
 def test_iou_and_centre_rules():
@@ -118,3 +125,33 @@ def test_size_errors_against_the_mean_extent_of_each_found_flaw():
                          [3.3, np.nan, 3.0], truth, extents)
     assert errors[0] == pytest.approx(0.1) and np.isnan(errors[1]) and np.isnan(errors[2])
     assert np.isnan(size_errors(np.zeros((0, 3)), [], truth, extents)).all()
+
+
+def _flat_frame(shape, evidence: float, mask=None) -> FrameEvidence:
+    """A frame whose evidence is ``evidence`` at every pixel: its response levels are the
+    evidence steps themselves (0 to ``MAX_EVIDENCE`` by 0.05)."""
+    mask = np.ones(shape, bool) if mask is None else mask
+    dilated = np.full(shape, evidence, np.float32)
+    levels = np.linspace(0.0, MAX_EVIDENCE, 81)
+    return FrameEvidence(mask, dilated, dilated, levels, np.zeros((0, 2)), np.zeros(0))
+
+
+def test_combined_evidence_is_fishers_method_over_the_views_in_the_casting():
+    views = ViewSet(HyperbolicModel.c0001(), synthetic_poses(6))
+    shape = (572, 768)
+    values = [0.5, 1.0, 1.5, 2.0, 2.5, 3.0]
+    frames = [_flat_frame(shape, e) for e in values]
+    point = np.array([[-60.0, -40.0, -15.0]])
+    x = views.project(point)[:, 0]
+    # the last two views do not see the point's casting: they must not count
+    for k in (4, 5):
+        xi, yi = np.rint(x[k]).astype(int)
+        frames[k].mask[yi - 3:yi + 4, xi - 3:xi + 4] = False
+    evidence, n = combined_evidence(views, frames, np.vstack([point, [[1e4, 0, 0]]]))
+    oracle = combine_pvalues(10.0 ** -np.array(values[:4]), method="fisher").pvalue
+    assert n.tolist() == [4, 0]
+    np.testing.assert_allclose(evidence[0], -np.log10(oracle), rtol=1e-9)
+    assert np.isnan(evidence[1])  # off every view
+    # one view gives back its own evidence
+    one, _ = combined_evidence(ViewSet(views.model, views.poses[:1]), frames[:1], point)
+    np.testing.assert_allclose(one, [0.5], rtol=1e-9)

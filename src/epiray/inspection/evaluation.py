@@ -14,13 +14,15 @@ Every missed flaw is explained by what came closest to it (:mod:`epiray.inspecti
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..io.flaws import KIND_PLURALS
 from .misses import explain_3d, explain_boxes, tracked_candidates
+from .potential import FrameEvidence
+from .views import ViewSet
 
 IOU_MIN = 0.3
 FLAW_DISTANCE_MM = 3.0  # a true flaw is found by an accepted one this close
@@ -301,6 +303,55 @@ def matched_filter_snr(signal: np.ndarray, clutter: np.ndarray, centres: np.ndar
         energy = float((signal[y0:y1, x0:x1] ** 2).sum())
         out[k] = np.sqrt(energy) / sigma if sigma > 0 else np.inf
     return out
+
+
+def combined_evidence(views: ViewSet, frames: Sequence[FrameEvidence], points: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Evidence of 3-D points over every view whose casting they project into, combined by
+    Fisher's method.
+
+    A view's evidence ``e`` at a projection (:meth:`FrameEvidence.sample`) is ``-log10`` of
+    the fraction of that frame's casting pixels responding as strongly: a p-value against the
+    frame's own distribution. For ``n`` independent views ``2 ln(10) sum(e)`` follows a
+    chi-squared law with ``2 n`` degrees of freedom, and the combined evidence is ``-log10``
+    of its tail: one view gives back its own evidence, two of evidence 2 give 2.99 (``p =
+    10 ** -4 (1 + 4 ln 10)``), ten of evidence 1 give 3.1. Unlike the tracker's score, which
+    counts only the excess over ``evidence_floor``, it keeps what a faint flaw seen in many
+    views adds a little in each. It measures how detectable a point is, not whether it is a
+    flaw: the part's own structures are 3-D points too, so it is to be compared with the
+    same measure at the tracks the inspection refused, the clutter a flaw must stand out of.
+
+    Parameters
+    ----------
+    views : ViewSet
+        The sequence's views (F).
+    frames : sequence of FrameEvidence, length F
+        Their single-view analyses, aligned with ``views``.
+    points : array_like, (N, 3)
+        Casting coordinates, mm.
+
+    Returns
+    -------
+    evidence : ndarray, (N,)
+        Combined evidence, ``-log10`` of the combined p-value; NaN for a point in no view's
+        casting. Each view counts at most ``MAX_EVIDENCE`` (4).
+    n_views : ndarray of int, (N,)
+        The views counted.
+    """
+    from scipy.stats import chi2
+
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    projected = views.project(points)  # (F, N, 2)
+    total, counted = np.zeros(len(points)), np.zeros(len(points), int)
+    for frame, x in zip(frames, projected, strict=True):  # all points at once in each view
+        inside = frame.in_mask(x)
+        total += np.where(inside, frame.sample(x), 0.0)
+        counted += inside
+    evidence = np.full(len(points), np.nan)
+    seen = counted > 0
+    evidence[seen] = -chi2.logsf(2.0 * np.log(10.0) * total[seen], 2 * counted[seen]) \
+        / np.log(10.0)
+    return evidence, counted
 
 
 def _frames_of(document: dict, series) -> list[int]:

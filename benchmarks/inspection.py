@@ -193,7 +193,7 @@ def _combined_evidence(series, result, truth_positions) -> tuple[np.ndarray, lis
     each true flaw's point, (F,), and at the refused tracks that scored at least
     ``weak_score`` more than ``CLUTTER_MM`` from every true flaw and off the ground-truth
     boxes (real flaws of C0001) in most of their views: what a flaw has to stand out of."""
-    from epiray.inspection.evaluation import combined_evidence
+    from epiray.inspection.evaluation import box_matches, combined_evidence
     from epiray.inspection.views import ViewSet
 
     views = ViewSet(series.model, [series.pose(f) for f in result.frames])
@@ -206,20 +206,14 @@ def _combined_evidence(series, result, truth_positions) -> tuple[np.ndarray, lis
                 or (len(truth) and np.linalg.norm(truth - track.position, axis=1).min()
                     <= CLUTTER_MM)):
             continue
-        in_box = [_inside_any(x, series.ground_truth(result.frames[k]))
+        # A point is a box of no size: box_matches finds it inside a ground-truth box.
+        in_box = [box_matches(np.tile(x, 2)[None], series.ground_truth(result.frames[k])).any()
                   for k, x in zip(track.views, track.pixels, strict=True)]
         if not np.mean(in_box) >= 0.5:
             refused.append(track.position)
     points = np.vstack([truth, np.reshape(refused, (-1, 3))])
     evidence, _ = combined_evidence(views, frames, points)
     return evidence[:len(truth)], evidence[len(truth):].tolist()
-
-
-def _inside_any(pixel, boxes) -> bool:
-    """Whether a pixel ``(x, y)`` lies inside any of the boxes ``(K, 4)``."""
-    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
-    return bool(((boxes[:, 0] <= pixel[0]) & (pixel[0] <= boxes[:, 2])
-                 & (boxes[:, 1] <= pixel[1]) & (pixel[1] <= boxes[:, 3])).any())
 
 
 def _evidence_text(entries, clutter) -> str:

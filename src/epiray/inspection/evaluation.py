@@ -21,7 +21,7 @@ import numpy as np
 
 from ..io.flaws import KIND_PLURALS
 from .misses import explain_3d, explain_boxes, tracked_candidates
-from .potential import FrameEvidence
+from .potential import FrameEvidence, evidence_in_casting
 from .views import ViewSet
 
 IOU_MIN = 0.3
@@ -341,12 +341,10 @@ def combined_evidence(views: ViewSet, frames: Sequence[FrameEvidence], points: n
     from scipy.stats import chi2
 
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    projected = views.project(points)  # (F, N, 2)
-    total, counted = np.zeros(len(points)), np.zeros(len(points), int)
-    for frame, x in zip(frames, projected, strict=True):  # all points at once in each view
-        inside = frame.in_mask(x)
-        total += np.where(inside, frame.sample(x), 0.0)
-        counted += inside
+    per_view = evidence_in_casting(frames, views.project(points))  # (F, N)
+    inside = np.isfinite(per_view)
+    total = np.where(inside, per_view, 0.0).sum(axis=0)
+    counted = inside.sum(axis=0)
     evidence = np.full(len(points), np.nan)
     seen = counted > 0
     evidence[seen] = -chi2.logsf(2.0 * np.log(10.0) * total[seen], 2 * counted[seen]) \

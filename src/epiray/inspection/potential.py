@@ -29,6 +29,7 @@ edges and texture, which the ranks measure as they are.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -192,6 +193,34 @@ class FrameEvidence:
         out = np.zeros(len(ok), bool)
         out[ok] = self.mask[index[:, 1], index[:, 0]]
         return out
+
+    def sample_in_mask(self, points: np.ndarray) -> np.ndarray:
+        """Evidence at pixels ``(N, 2)`` as :meth:`sample`, NaN where they fall off the
+        casting (:meth:`in_mask` False), (N,)."""
+        ok, index = self._on_image(points)
+        out = np.full(len(ok), np.nan)
+        rows, cols = index[:, 1], index[:, 0]
+        inside = self.mask[rows, cols]
+        out[np.nonzero(ok)[0][inside]] = self.evidence(self.dilated[rows[inside], cols[inside]])
+        return out
+
+
+def evidence_in_casting(frames: Sequence[FrameEvidence], pixels: np.ndarray) -> np.ndarray:
+    """Each frame's evidence at its pixels, NaN where they fall off its casting.
+
+    Parameters
+    ----------
+    frames : sequence of FrameEvidence, length F
+    pixels : ndarray, (F, N, 2)
+        ``(x, y)`` in each frame, px (e.g. a :class:`~epiray.inspection.views.ViewSet`'s
+        projection of N points).
+
+    Returns
+    -------
+    ndarray, (F, N)
+        :meth:`FrameEvidence.sample_in_mask` of each frame.
+    """
+    return np.stack([frame.sample_in_mask(x) for frame, x in zip(frames, pixels, strict=True)])
 
 
 def evidence_levels(samples: np.ndarray, *, extrapolate: bool = False) -> np.ndarray:

@@ -17,7 +17,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from .potential import FrameEvidence
+from .potential import FrameEvidence, evidence_in_casting
 from .views import ViewSet
 
 
@@ -59,12 +59,10 @@ def copy_evidence_ratio(views: ViewSet, frames: Sequence[FrameEvidence], track, 
     if own <= 0:
         return 0.0
     copies = symmetric_copies(track.position, order, centre)
-    x = views.project(copies)  # (F, C, 2)
-    total, seen = np.zeros(len(copies)), np.zeros(len(copies), int)
-    for k in range(len(views)):  # every copy at once in each view
-        inside = frames[k].in_mask(x[k])
-        total += np.where(inside, np.maximum(frames[k].sample(x[k]) - floor, 0.0), 0.0)
-        seen += inside
+    evidence = evidence_in_casting(frames, views.project(copies))  # (F, C)
+    inside = np.isfinite(evidence)
+    total = np.where(inside, np.maximum(evidence - floor, 0.0), 0.0).sum(axis=0)
+    seen = inside.sum(axis=0)
     visible = seen >= min_views
     return float((total[visible] / seen[visible]).max() / own) if visible.any() else 0.0
 

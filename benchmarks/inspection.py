@@ -16,7 +16,9 @@ flaws; they declare their symmetry): box and flaw level recall and precision, an
 error of the found flaws (a true flaw is found within 3 mm), per series and summed over the
 seeds (also by kind of flaw, pores and shrinkage clusters, and by kind and largest extent:
 recall against size, the probability of detection of NDT, with the hit/miss POD curve's a90
-and a90/95), with the missed flaws counted by what came closest to them (``epiray
+and a90/95; by kind and equivalent diameter, the sphere of the metal a flaw lacks; and box
+and flaw level over the flaws of 2 mm and more by that measure alone, as ``epiray evaluate
+--min-size 2`` counts them), with the missed flaws counted by what came closest to them (``epiray
 evaluate``'s lines: nothing tracked, an accepted flaw beyond 3 mm, or a refused track by its
 reason), and how well the 3-D uncertainty each flaw reports (``position_sigma_mm``)
 describes its error. The true flaws are also counted by how detectable they are: the SNR a
@@ -63,6 +65,11 @@ REPEATS = 5
 FEW_VIEWS = 10  # a flaw in fewer frames entered or left the field at an end of the sequence
 SNR_BANDS = (50.0, 100.0)  # the true flaws' recall is also counted in these SNR bands
 SIZE_BANDS_MM = (3.0, 4.0, 5.0)  # ... and in these bands of their largest extent
+EQUIVALENT_BANDS_MM = (1.5, 2.0, 3.0, 4.0)  # ... and of their equivalent diameter
+# The issue's "flaws of 2 mm and more" read by the metal a flaw lacks: the diameter of the
+# sphere of its volume, the size epiray measures (a shrinkage cluster's voids are far
+# smaller than its extent). The smaller flaws are then left out, as don't-care.
+MIN_SIZE_MM = 2.0
 # the found flaws' 3-D errors are counted by the depth sigma the inspection reports, mm
 SIGMA_Z_BANDS_MM = ((0.0, 0.5), (0.5, 1.0), (1.0, np.inf))
 CLUTTER_MM = 10.0  # a refused track this far from every true flaw is the part's clutter
@@ -112,7 +119,8 @@ def _flaw_figures(series, result, truth_positions):
 
 
 def _row(name, series, result, truth_positions=None, frames=None, total=None,
-         truth_views=None, truth_snr=None, kinds=None, sizes=None, true_extents=None):
+         truth_views=None, truth_snr=None, kinds=None, sizes=None, true_extents=None,
+         diameters=None):
     """Print one series' figures; add them to ``total`` (a dict of lists) when given.
 
     ``truth_views``: for each true flaw, the number of frames its ground truth lists; the
@@ -122,7 +130,9 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
     the calibration of the reported uncertainty (:func:`_uncertainty`); with ``sizes`` (each
     true flaw's largest extent, mm) the totals count them by kind and size band; with
     ``true_extents`` (each true flaw's extents, (F, 3) mm) they collect the errors of the
-    found flaws' measured sizes.
+    found flaws' measured sizes. ``diameters``: each true flaw's equivalent diameter (mm,
+    NaN where flaws.json has none); the totals then count the flaws of ``MIN_SIZE_MM`` and
+    more apart (``epiray evaluate --min-size``), and by bands of it.
     """
     frames = result.frames if frames is None else frames
     truth = {f: series.ground_truth(f) for f in frames}
@@ -152,8 +162,11 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
                 nearest = (distance.min(axis=0) if len(distance)
                            else np.full(distance.shape[1], np.inf))
                 extents = sizes if sizes is not None else [np.nan] * len(kinds)
+                equivalent = diameters if diameters is not None else [np.nan] * len(kinds)
                 total.setdefault("by_kind", []).extend(
-                    zip(kinds, extents, found, nearest, strict=True))
+                    zip(kinds, extents, equivalent, found, nearest, strict=True))
+            if diameters is not None and np.isfinite(diameters).all():
+                _count_by_size(series, result, total)
             if true_extents is not None and kinds is not None:
                 measured = size_errors([f.position_mm for f in result.flaws],
                                        [f.size_mm for f in result.flaws], truth_positions,
@@ -170,6 +183,18 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
             total.setdefault("uncertainty", []).extend(
                 _uncertainty(result, truth_positions, distance, kinds))
     print(text, flush=True)
+
+
+def _count_by_size(series, result, total) -> None:
+    """Add the figures of ``epiray evaluate --min-size MIN_SIZE_MM`` to ``total``: tracked
+    box recall and precision, and the flaws found, counted and false."""
+    rows = evaluate_series(results_to_dict(result), series, min_size_mm=MIN_SIZE_MM)
+    boxes = next(r for r in rows if r["result"] == "tracked" and r["level"] == "boxes")
+    flaws = next(r for r in rows if r["level"] == "flaws (3-D)")
+    for key, value in (("recall", boxes["recall"]), ("precision", boxes["precision"]),
+                       ("found", flaws["found"]), ("truth", flaws["truth"]),
+                       ("false", flaws["output"] - flaws["correct"])):
+        total.setdefault("by_size", {}).setdefault(key, []).append(value)
 
 
 def _missed_kinds(series, result) -> list[str]:
@@ -303,10 +328,21 @@ def _summary(name, total):
         print(f"   by matched-filter SNR against the clutter: {_snr_bands(total['snr'])}",
               flush=True)
     if total.get("by_kind"):
-        kinds, sizes, found, nearest = (np.array(v) for v in zip(*total["by_kind"],
-                                                                   strict=True))
+        kinds, sizes, diameters, found, nearest = (np.array(v) for v in zip(
+            *total["by_kind"], strict=True))
         sizes, found = sizes.astype(np.float64), found.astype(bool)
+        diameters = diameters.astype(np.float64)
         close = (nearest <= 1.0) & found
+        if "by_size" in total:
+            counted = diameters >= MIN_SIZE_MM
+            r, p = (np.array(total["by_size"][k]) for k in ("recall", "precision"))
+            print(f"   flaws of {MIN_SIZE_MM:g} mm and more by equivalent diameter (the "
+                  f"sphere of their volume; {(~counted).sum()} smaller left out, with their "
+                  f"boxes): found {sum(total['by_size']['found'])}/"
+                  f"{sum(total['by_size']['truth'])}, {close[counted].sum()} within 1 mm, "
+                  f"{sum(total['by_size']['false'])} false; boxes R {r.min():.2f}-"
+                  f"{r.max():.2f} (mean {r.mean():.3f}), P {p.min():.2f}-{p.max():.2f} "
+                  f"(mean {p.mean():.3f})", flush=True)
         print("   by kind: " + "; ".join(
             f"{kind} {found[kinds == kind].sum()}/{(kinds == kind).sum()} found "
             f"({found[kinds == kind].mean():.3f}), {close[kinds == kind].sum()} within 1 mm"
@@ -317,6 +353,10 @@ def _summary(name, total):
                 of = kinds == kind
                 print(f"   {plural} by largest extent: "
                       + _size_bands(sizes[of], found[of], close[of]), flush=True)
+                if np.isfinite(diameters[of]).all():
+                    print(f"   {plural} by equivalent diameter: "
+                          + _size_bands(diameters[of], found[of], close[of],
+                                        EQUIVALENT_BANDS_MM), flush=True)
                 print(f"   POD of {plural} (hit/miss, logit in log largest extent): found "
                       f"{_pod_text(sizes[of], found[of])}; within 1 mm "
                       f"{_pod_text(sizes[of], close[of])}", flush=True)
@@ -349,10 +389,10 @@ def _size_accuracy(entries) -> str:
     return ("size (equivalent diameter against the mean extent): " + "; ".join(parts))
 
 
-def _size_bands(sizes, found, close) -> str:
-    """Found / truth (and how many within 1 mm) per band of ``SIZE_BANDS_MM``: recall
+def _size_bands(sizes, found, close, bands=SIZE_BANDS_MM) -> str:
+    """Found / truth (and how many within 1 mm) per band of ``bands`` (mm): recall
     against flaw size, the probability of detection of NDT."""
-    edges = (0.0, *SIZE_BANDS_MM, np.inf)
+    edges = (0.0, *bands, np.inf)
     texts = []
     for low, high in zip(edges[:-1], edges[1:], strict=True):
         band = (sizes >= low) & (sizes < high)
@@ -485,12 +525,15 @@ def _seeds(text: str) -> list[int]:
 
 def _truth(records) -> tuple[np.ndarray, dict]:
     """The true flaws of a series' flaws.json records: centres (F, 3) mm, and what
-    :func:`_row` counts them by: how many frames each is in, its kind, its largest extent
-    and its extents along X, Y, Z (mm)."""
+    :func:`_row` counts them by: how many frames each is in, its kind, its largest extent,
+    its extents along X, Y, Z and its equivalent diameter (mm; NaN where flaws.json, written
+    by an older epiray, has no equivalent diameter or boxes)."""
     return (np.array([r["position_mm"] for r in records]).reshape(-1, 3),
             {"truth_views": [len(r.get("frames", ())) for r in records],
              "kinds": [r["kind"] for r in records],
              "sizes": [max(r["size_mm"]) for r in records],
+             "diameters": [r["equivalent_diameter_mm"] if r.get("equivalent_diameter_mm")
+                           and r.get("boxes") else np.nan for r in records],
              "true_extents": np.array([r["size_mm"] for r in records]).reshape(-1, 3)})
 
 
@@ -502,7 +545,7 @@ def _save_pod_figure(path: Path, totals) -> None:
     entries = [e for total in totals for e in total.get("by_kind", ())]
     groups = {}
     for kind in sorted({e[0] for e in entries}):
-        of = [(size, found) for k, size, found, _ in entries
+        of = [(size, found) for k, size, _, found, _ in entries
               if k == kind and np.isfinite(size)]
         if of:
             groups[KIND_PLURALS.get(kind, kind)] = tuple(zip(*of, strict=True))

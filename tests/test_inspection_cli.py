@@ -141,6 +141,52 @@ def test_evaluate_names_what_came_closest_to_a_missed_flaw(series_dir, tmp_path,
     assert line.endswith("nothing tracked near it")
 
 
+def test_evaluate_by_size_leaves_the_smaller_flaws_out(series_dir, tmp_path, capsys):
+    """With flaws.json's equivalent diameters and boxes, ``--min-size`` leaves out the
+    flaws under it and their boxes; without them it says what is missing."""
+    from epiray import load_gdxray
+    from epiray.io.flaws import write_flaws
+
+    out = tmp_path / "results.json"
+    code, _, stderr = run_cli(["inspect", series_dir, "-o", out], capsys)
+    assert code == 0, stderr
+    copy = tmp_path / "T0001"
+    shutil.copytree(series_dir, copy)
+    series = load_gdxray(copy)
+    records = []
+    for i, point in enumerate(TRUE_POINTS, start=1):  # each flaw's box: the one around it
+        frames, boxes = [], []
+        for frame in series.frames:
+            x, y = series.model.project(point, series.pose(frame))[0]
+            inside = [b for b in series.ground_truth(frame)
+                      if b[0] <= x <= b[2] and b[1] <= y <= b[3]]
+            if inside:
+                frames.append(frame)
+                boxes.append(inside[0])
+        records.append({"id": i, "position_mm": point, "size_mm": [3, 3, 3],
+                        "equivalent_diameter_mm": 1.5 if i == 1 else 3.0, "frames": frames,
+                        "boxes": boxes})
+    write_flaws(copy / "flaws.json", records)
+    total = sum(len(series.ground_truth(f)) for f in series.frames)
+    code, stdout, stderr = run_cli(["evaluate", out, copy, "--min-size", "2"], capsys)
+    assert code == 0, stderr
+    tracked = next(line for line in stdout.splitlines() if "tracked" in line and "boxes" in line)
+    cells = [c.strip() for c in tracked.split("│") if c.strip()]
+    assert int(cells[2]) == total - len(records[0]["frames"])  # the truth boxes left
+    assert cells[4] == "1.000" and cells[7] == "1.000"  # recall and precision
+    flaw_row = next(line for line in stdout.splitlines() if "flaws (3-D)" in line)
+    assert [c.strip() for c in flaw_row.split("│") if c.strip()][2:6] == ["2", "2", "1.000",
+                                                                         "2"]
+    assert ("only the flaws of 2 mm equivalent diameter and more count: 1 smaller flaw of "
+            f"flaws.json left out, with {len(records[0]['frames'])} boxes") in stdout
+    for record in records:
+        del record["equivalent_diameter_mm"]
+    write_flaws(copy / "flaws.json", records)
+    code, stdout, stderr = run_cli(["evaluate", out, copy, "--min-size", "2"], capsys)
+    assert code != 0 and "flaws.json: flaw 1 has no equivalent diameter" in stderr
+    assert "Traceback" not in stderr
+
+
 def test_single_view_mode(series_dir, tmp_path, capsys):
     out = tmp_path / "single.json"
     code, _, stderr = run_cli(["inspect", series_dir, "-o", out, "--single-view"], capsys)

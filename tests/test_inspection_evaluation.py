@@ -16,8 +16,11 @@ from epiray.inspection.evaluation import (
     combined_evidence,
     evaluate_boxes,
     evaluate_flaws,
+    ignored_flaws,
     matched_filter_snr,
     size_errors,
+    split_by_size,
+    without_boxes,
 )
 from epiray.inspection.potential import MAX_EVIDENCE, FrameEvidence
 from epiray.inspection.views import ViewSet
@@ -155,3 +158,36 @@ def test_combined_evidence_is_fishers_method_over_the_views_in_the_casting():
     # one view gives back its own evidence
     one, _ = combined_evidence(ViewSet(views.model, views.poses[:1]), frames[:1], point)
     np.testing.assert_allclose(one, [0.5], rtol=1e-9)
+
+
+def test_flaws_under_a_size_do_not_count_either_way():
+    """A 2 mm size class, counted by hand: the small flaw's boxes leave the truth, and the
+    detections on it are neither correct nor false; a detection elsewhere is still false,
+    and a missed large flaw's box still missed. In 3-D, what lies within 3 mm of it."""
+    big = {"id": 1, "position_mm": [0.0, 0.0, 0.0], "equivalent_diameter_mm": 3.1,
+           "frames": [1, 2], "boxes": [[0, 0, 10, 10], [2, 0, 12, 10]]}
+    small = {"id": 2, "position_mm": [40.0, 0.0, 0.0], "equivalent_diameter_mm": 1.7,
+             "frames": [1, 2], "boxes": [[50, 50, 56, 56], [52, 50, 58, 56]]}
+    missed = {"id": 3, "position_mm": [0.0, 40.0, 0.0], "equivalent_diameter_mm": 2.0,
+              "frames": [2], "boxes": [[90, 90, 99, 99]]}
+    counted, smaller, ignore = split_by_size([big, small, missed], 2.0)
+    assert [r["id"] for r in counted] == [1, 3] and [r["id"] for r in smaller] == [2]
+    truth = {1: np.array([[0, 0, 10, 10], [50, 50, 56, 56], [200, 200, 210, 210]]),
+             2: np.array([[2, 0, 12, 10], [52, 50, 58, 56], [90, 90, 99, 99]])}
+    kept = without_boxes(truth, ignore)
+    assert kept[1].tolist() == [[0, 0, 10, 10], [200, 200, 210, 210]]  # a real flaw's box stays
+    detections = {1: np.array([[1, 1, 10, 10], [50, 51, 56, 56], [300, 300, 309, 309]]),
+                  2: np.array([[2, 1, 12, 10], [52, 50, 57, 56]])}
+    plain = evaluate_boxes(detections, truth)
+    assert (plain.truth, plain.found, plain.detections, plain.correct) == (6, 4, 5, 4)
+    by_size = evaluate_boxes(detections, kept, ignore=ignore)
+    assert (by_size.truth, by_size.found, by_size.detections, by_size.correct) == (4, 2, 3, 2)
+    near_small = ignored_flaws([[0.5, 0, 0], [40.5, 0, 0], [80, 0, 0], [41, 1, 1]],
+                               [r["position_mm"] for r in smaller])
+    assert near_small.tolist() == [False, True, False, True]
+
+
+def test_a_size_class_needs_the_equivalent_diameters_and_boxes():
+    old = {"id": 4, "position_mm": [0.0, 0.0, 0.0], "size_mm": [3, 3, 3], "frames": [1]}
+    with pytest.raises(ValueError, match=r"S0001/flaws.json: flaw 4 .*older epiray"):
+        split_by_size([old], 2.0, "S0001/flaws.json")

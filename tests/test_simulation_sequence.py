@@ -45,6 +45,35 @@ def test_series_reads_back(wheel_series):
     assert sum(len(r["frames"]) for r in records) >= 5 * 3
 
 
+def test_flaws_json_records_each_flaws_volume_and_its_box_in_each_frame(wheel_series):
+    """The equivalent diameter is that of the sphere of the flaw's volume (so its cube is the
+    product of the pore's diameters), and each frame's box is one of that frame's
+    ground-truth boxes, every one of which belongs to a flaw."""
+    sim, series = wheel_series
+    records = read_flaws(series.path / "flaws.json")
+    for record, flaw in zip(records, sim.flaws, strict=True):
+        cube = sum(float(np.prod(v.size_mm)) for v in flaw.voids)
+        assert record["equivalent_diameter_mm"] == pytest.approx(np.cbrt(cube), rel=1e-12)
+        assert len(record["boxes"]) == len(record["frames"])
+    for frame in series.frames:
+        truth = series.ground_truth(frame)
+        own = [b for r in records for f, b in zip(r["frames"], r["boxes"], strict=True)
+               if f == frame]
+        assert sorted(map(tuple, own)) == sorted(map(tuple, truth.tolist()))
+
+
+def test_volume_and_equivalent_diameter_of_voids_and_flaws():
+    sphere = Void([0.0, 0.0, -20.0], [4.0, 4.0, 4.0])
+    assert sphere.volume_mm3 == pytest.approx(4 / 3 * np.pi * 2.0 ** 3)
+    assert Flaw(1, (sphere,)).equivalent_diameter_mm == pytest.approx(4.0)
+    ellipsoid = Void([0.0, 0.0, -20.0], [2.0, 3.0, 4.5])
+    assert Flaw(1, (ellipsoid,)).equivalent_diameter_mm == pytest.approx(3.0)
+    far = Void([10.0, 0.0, -20.0], [3.0, 3.0, 3.0])
+    pair = Flaw(1, (sphere, far), kind="shrinkage")
+    assert pair.equivalent_diameter_mm == pytest.approx(np.cbrt(4.0 ** 3 + 3.0 ** 3))
+    assert pair.equivalent_diameter_mm < pair.size_mm.max()  # 4.5 mm, not the 15 mm extent
+
+
 def test_wheel_flaws_recreates_a_sequences_flaws_without_rendering(wheel_series):
     """The same arguments give the same flaws, voids included (flaws.json holds only their
     centres and sizes); another seed gives others."""

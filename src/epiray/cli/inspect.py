@@ -177,6 +177,11 @@ def _truth_or_none(series):
 def evaluate_command(
     results: Path = typer.Argument(..., help="results.json written by `epiray inspect`."),
     series: Path = typer.Argument(..., help="The series folder, with ground_truth.txt."),
+    min_size: float = typer.Option(
+        None, "--min-size", min=0.0, metavar="MM",
+        help="Count only the flaws of the series' flaws.json of at least this equivalent "
+             "diameter (the sphere of their volume), mm; the smaller ones, their boxes and "
+             "what finds them are left out."),
 ):
     """Box-level (and flaw-level) precision and recall against the series' ground truth."""
     from ..inspection.evaluation import evaluate_series
@@ -188,7 +193,7 @@ def evaluate_command(
     loaded = load_gdxray(series)
     if not loaded.has_ground_truth:
         raise ValueError(f"{series}: no ground_truth.txt to evaluate against")
-    rows = evaluate_series(document, loaded)
+    rows = evaluate_series(document, loaded, min_size_mm=min_size)
     table = Table(title=f"{results.name} against {series.name}")
     for column in ("result", "level", "truth", "found", "recall", "output", "correct",
                    "precision"):
@@ -199,6 +204,8 @@ def evaluate_command(
                       f"{row['recall']:.3f}", str(row["output"]), str(row["correct"]),
                       f"{row['precision']:.3f}")
     Console(width=120).print(table)
+    if rows and rows[0].get("scope"):
+        Console(soft_wrap=True).print(rows[0]["scope"], highlight=False)
     for row in rows:
         if row.get("note"):
             Console().print(f"{row['result']} {row['level']}: {row['note']}", highlight=False)

@@ -17,6 +17,10 @@ from .output import atomic_output
 simulate_app = typer.Typer(help="Simulate X-ray images: a calibration plate, a wheel sequence, "
                            "or synthetic flaws on a real series.", no_args_is_help=True)
 app.add_typer(simulate_app, name="simulate")
+# Flaws are drawn by extent; flaws.json records each one's equivalent diameter too, by which
+# `epiray evaluate --min-size` counts them.
+_SMALLEST = ("Smallest flaw, mm: its largest extent (a pore's diameter, a shrinkage "
+             "cluster's span; its small voids lack far less metal).")
 
 
 @contextlib.contextmanager
@@ -129,7 +133,7 @@ def wheel_command(
     step_deg: float = typer.Option(5.0, help="Rotation between frames, degrees (C0001: ~5)."),
     flaws: int = typer.Option(6, help="Number of random flaws inside the metal."),
     seed: int = typer.Option(0, help="Seed of the flaws and the noise."),
-    size_min: float = typer.Option(1.0, help="Smallest flaw, mm."),
+    size_min: float = typer.Option(1.0, help=_SMALLEST),
     size_max: float = typer.Option(8.0, help="Largest flaw, mm."),
     shrinkage: float = typer.Option(0.25, help="Fraction of flaws that are shrinkage clusters."),
     name: str = typer.Option("S0001", help="Series name (images NAME_0001.png ...)."),
@@ -156,7 +160,7 @@ def superimpose_command(
     out: Path = typer.Option(..., "-o", "--out", help="Series folder to create."),
     flaws: int = typer.Option(5, help="Number of synthetic flaws."),
     seed: int = typer.Option(0, help="Seed of the flaws."),
-    size_min: float = typer.Option(2.0, help="Smallest flaw, mm."),
+    size_min: float = typer.Option(2.0, help=_SMALLEST),
     size_max: float = typer.Option(6.0, help="Largest flaw, mm."),
     gamma: float = typer.Option(0.5, help="Camera gamma assumed to linearise the grey scale."),
     energy: float | None = typer.Option(None, help="Effective energy, keV (default: the "

@@ -9,6 +9,10 @@ detections.
 Flaw level (when the truth has 3-D flaws): a true flaw is found when an accepted flaw lies
 within ``max_distance_mm`` of it; precision counts accepted flaws near some true flaw.
 
+By size (``min_size_mm``, where flaws.json gives each flaw's equivalent diameter and boxes):
+the flaws under that size are left out of the truth and what finds them is not counted
+either way, neither correct nor false: the usual "don't care" of a size class.
+
 Every missed flaw is explained by what came closest to it (:mod:`epiray.inspection.misses`).
 """
 
@@ -87,7 +91,8 @@ class BoxScores:
 
 
 def evaluate_boxes(detections: Mapping[int, np.ndarray], truth: Mapping[int, np.ndarray],
-                   frames: Iterable[int] | None = None) -> BoxScores:
+                   frames: Iterable[int] | None = None,
+                   ignore: Mapping[int, np.ndarray] | None = None) -> BoxScores:
     """Box-level precision and recall over frames.
 
     Parameters
@@ -96,6 +101,9 @@ def evaluate_boxes(detections: Mapping[int, np.ndarray], truth: Mapping[int, np.
         Boxes ``[x1, y1, x2, y2]`` per frame, px (frames absent = no boxes).
     frames : iterable of int, optional
         The frames evaluated (default: every frame of either mapping).
+    ignore : mapping frame -> array (K, 4), optional
+        Boxes of flaws that do not count (not in ``truth``): a detection matching one of
+        them and no box of ``truth`` is left out, neither correct nor false.
 
     Returns
     -------
@@ -107,6 +115,10 @@ def evaluate_boxes(detections: Mapping[int, np.ndarray], truth: Mapping[int, np.
     ...                    {1: np.array([[2, 2, 12, 12]]), 2: np.array([[5, 5, 9, 9]])})
     >>> s.recall, s.precision
     (0.5, 0.5)
+    >>> evaluate_boxes({1: np.array([[0, 0, 9, 9], [40, 40, 49, 49]])},
+    ...                {1: np.array([[2, 2, 12, 12]])},
+    ...                ignore={1: np.array([[41, 41, 48, 48]])}).precision
+    1.0
     """
     frames = sorted(set(detections) | set(truth)) if frames is None else list(frames)
     counts = np.zeros(4, dtype=np.int64)
@@ -114,6 +126,9 @@ def evaluate_boxes(detections: Mapping[int, np.ndarray], truth: Mapping[int, np.
         d = np.asarray(detections.get(frame, np.zeros((0, 4)))).reshape(-1, 4)
         g = np.asarray(truth.get(frame, np.zeros((0, 4)))).reshape(-1, 4)
         match = box_matches(d, g)
+        if ignore is not None and frame in ignore and len(d):
+            keep = match.any(axis=1) | ~box_matches(d, ignore[frame]).any(axis=1)
+            d, match = d[keep], match[keep]
         counts += [len(g), match.any(axis=0).sum(), len(d), match.any(axis=1).sum()]
     return BoxScores(*(int(c) for c in counts))
 
@@ -173,6 +188,88 @@ def evaluate_flaws(positions: np.ndarray, truth: np.ndarray,
     errors = tuple(float(v) for v in dist.min(axis=0)[near.any(axis=0)]) if len(p) else ()
     return FlawScores(len(t), int(near.any(axis=0).sum()), len(p), int(near.any(axis=1).sum()),
                       errors)
+
+
+def ignored_flaws(positions: np.ndarray, ignore: np.ndarray,
+                  max_distance_mm: float = FLAW_DISTANCE_MM) -> np.ndarray:
+    """Which accepted flaws lie within ``max_distance_mm`` of a true flaw that does not
+    count, (N,) bool (whether they also find one that counts is for the caller)."""
+    p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    i = np.asarray(ignore, dtype=np.float64).reshape(-1, 3)
+    return (np.linalg.norm(p[:, None] - i[None], axis=2) <= max_distance_mm).any(axis=1)
+
+
+def split_by_size(records: Sequence[dict], min_size_mm: float, path=None
+                  ) -> tuple[list[dict], list[dict], dict[int, np.ndarray]]:
+    """The flaws.json records of at least ``min_size_mm`` equivalent diameter, the smaller
+    ones, and the smaller ones' ground-truth boxes per frame (what does not count).
+
+    Parameters
+    ----------
+    records : sequence of dict
+        :func:`~epiray.io.flaws.read_flaws` records with ``equivalent_diameter_mm`` and
+        ``boxes``.
+    min_size_mm : float
+        Equivalent diameter (the sphere of the flaw's volume) from which a flaw counts, mm.
+    path : path, optional
+        The flaws.json they come from, for the error message.
+
+    Returns
+    -------
+    counted, smaller : list of dict
+    ignore : dict frame -> ndarray (K, 4)
+
+    Raises
+    ------
+    ValueError
+        When a record lacks its equivalent diameter or its boxes (a series written before
+        epiray recorded them), naming the file.
+
+    Examples
+    --------
+    >>> big = {"id": 1, "equivalent_diameter_mm": 2.4, "frames": [1], "boxes": [[0, 0, 9, 9]]}
+    >>> small = {"id": 2, "equivalent_diameter_mm": 1.6, "frames": [1, 2],
+    ...          "boxes": [[20, 20, 26, 26], [21, 20, 27, 26]]}
+    >>> counted, smaller, ignore = split_by_size([big, small], 2.0)
+    >>> [r["id"] for r in counted], sorted(ignore), ignore[2].tolist()
+    ([1], [1, 2], [[21.0, 20.0, 27.0, 26.0]])
+    """
+    where = "flaws.json" if path is None else str(path)
+    for record in records:
+        if record.get("equivalent_diameter_mm") is None or record.get("boxes") is None:
+            raise ValueError(f"{where}: flaw {record.get('id')} has no equivalent diameter "
+                             "or no boxes (written by an older epiray): simulate the series "
+                             "again to evaluate by size")
+    counted = [r for r in records if r["equivalent_diameter_mm"] >= min_size_mm]
+    smaller = [r for r in records if r["equivalent_diameter_mm"] < min_size_mm]
+    ignore: dict[int, list] = {}
+    for record in smaller:
+        for frame, box in zip(record["frames"], record["boxes"], strict=True):
+            ignore.setdefault(int(frame), []).append(box)
+    return counted, smaller, {f: np.asarray(b, dtype=np.float64).reshape(-1, 4)
+                              for f, b in ignore.items()}
+
+
+def without_boxes(truth: Mapping[int, np.ndarray], ignore: Mapping[int, np.ndarray]
+                  ) -> dict[int, np.ndarray]:
+    """Ground-truth boxes per frame without those in ``ignore`` (the same coordinates,
+    to half a pixel).
+
+    Examples
+    --------
+    >>> without_boxes({1: np.array([[0, 0, 9, 9], [20, 20, 26, 26]])},
+    ...               {1: np.array([[20, 20, 26, 26]])})[1].tolist()
+    [[0, 0, 9, 9]]
+    """
+    out = {}
+    for frame, boxes in truth.items():
+        boxes = np.asarray(boxes).reshape(-1, 4)
+        drop = ignore.get(frame)
+        if drop is not None and len(boxes):
+            same = (np.abs(boxes[:, None] - drop[None]) <= 0.5).all(axis=2).any(axis=1)
+            boxes = boxes[~same]
+        out[frame] = boxes
+    return out
 
 
 def size_errors(positions: np.ndarray, sizes: np.ndarray, truth: np.ndarray,
@@ -366,7 +463,8 @@ def _by_frame(detections: list[dict]) -> dict[int, np.ndarray]:
 
 
 def evaluate_series(document: dict, series, *,
-                    max_distance_mm: float = FLAW_DISTANCE_MM) -> list[dict]:
+                    max_distance_mm: float = FLAW_DISTANCE_MM,
+                    min_size_mm: float | None = None) -> list[dict]:
     """Every figure ``epiray evaluate`` prints, for a results document and its series.
 
     Box level for the tracked detections and for the single-view potential flaws (when the
@@ -385,43 +483,88 @@ def evaluate_series(document: dict, series, *,
         With ground truth.
     max_distance_mm : float
         3-D distance for a flaw to count as found (flaws.json case).
+    min_size_mm : float, optional
+        Count only the flaws of flaws.json of at least this equivalent diameter, mm
+        (:func:`split_by_size`); the smaller ones, their boxes and what finds them are left
+        out. The series' other ground-truth boxes (a superimposed series' real flaws) count.
 
     Returns
     -------
     list of dict
         Rows with ``result``, ``level``, ``truth``, ``found``, ``recall``, ``output``,
-        ``correct``, ``precision`` and an optional ``note``.
+        ``correct``, ``precision``, an optional ``note`` and, with ``min_size_mm``, the
+        ``scope`` (what was left out).
+
+    Raises
+    ------
+    ValueError
+        With ``min_size_mm``, when the series has no flaws.json or its records lack the
+        equivalent diameters or boxes; the message names the file.
     """
+    from pathlib import Path
+
+    from ..io.flaws import FLAWS_FILE, read_flaws
+
     frames = _frames_of(document, series)
     truth = {f: series.ground_truth(f) for f in frames}
+    by_size, ignore = None, None
+    if min_size_mm is not None:
+        flaws_file = Path(series.path) / FLAWS_FILE
+        if not flaws_file.is_file():
+            raise ValueError(f"{flaws_file}: not found; evaluating by size needs the 3-D "
+                             "truth of a simulated or superimposed series")
+        counted, smaller, ignore = split_by_size(read_flaws(flaws_file), min_size_mm,
+                                                 flaws_file)
+        truth = without_boxes(truth, ignore)
+        by_size = (counted, smaller, ignore)
     rows = []
     tracked = document.get("mode", "tracked") == "tracked"
     sets = [("tracked" if tracked else "single-view", document["detections"])]
     if tracked and "single_view_detections" in document:
         sets.insert(0, ("single-view", document["single_view_detections"]))
     for name, detections in sets:
-        scores = evaluate_boxes(_by_frame(detections), truth, frames)
+        scores = evaluate_boxes(_by_frame(detections), truth, frames, ignore)
         rows.append({"result": name, "level": "boxes", "truth": scores.truth,
                      "found": scores.found, "recall": scores.recall,
                      "output": scores.detections, "correct": scores.correct,
                      "precision": scores.precision})
     if tracked:
-        rows.append(_flaw_row(document, series, frames, truth, max_distance_mm))
+        rows.append(_flaw_row(document, series, frames, truth, max_distance_mm, by_size))
+    if by_size is not None:
+        smaller = [r for r in by_size[1] if set(r["frames"]) & set(frames)]
+        boxes = sum(len(b) for f, b in ignore.items() if f in set(frames))
+        note = (f"only the flaws of {min_size_mm:g} mm equivalent diameter and more count: "
+                f"{len(smaller)} smaller flaw{'' if len(smaller) == 1 else 's'} of "
+                f"flaws.json left out, with {boxes} box{'' if boxes == 1 else 'es'}")
+        for row in rows:
+            row["scope"] = note
     return rows
 
 
-def _flaw_row(document, series, frames, truth, max_distance_mm) -> dict:
+def _flaw_row(document, series, frames, truth, max_distance_mm, by_size=None) -> dict:
     from pathlib import Path
 
     from ..io.flaws import FLAWS_FILE, read_flaws
 
     flaws = document.get("flaws", [])
-    positions = np.array([f["position_mm"] for f in flaws], dtype=np.float64).reshape(-1, 3)
     flaws_file = Path(series.path) / FLAWS_FILE
     if flaws_file.is_file():
-        records = [r for r in read_flaws(flaws_file)
-                   if not r["frames"] or set(r["frames"]) & set(frames)]
+        counted, smaller, ignore = ((read_flaws(flaws_file), [], {}) if by_size is None
+                                    else by_size)
+        records = [r for r in counted if not r["frames"] or set(r["frames"]) & set(frames)]
         t = np.array([r["position_mm"] for r in records]).reshape(-1, 3)
+        if smaller:
+            # What finds only a flaw that does not count is left out: near it in 3-D, or
+            # following its boxes rather than the boxes that count.
+            near = [np.linalg.norm(t - f["position_mm"], axis=1).min(initial=np.inf)
+                    <= max_distance_mm for f in flaws]
+            ignored = ignored_flaws([f["position_mm"] for f in flaws],
+                                    [r["position_mm"] for r in smaller], max_distance_mm)
+            flaws = [f for f, n, i in zip(flaws, near, ignored, strict=True)
+                     if n or not (i or (_boxes_agree(document, f["id"], ignore)
+                                        and not _boxes_agree(document, f["id"], truth)))]
+        positions = np.array([f["position_mm"] for f in flaws],
+                             dtype=np.float64).reshape(-1, 3)
         s = evaluate_flaws(positions, t, max_distance_mm)
         within = np.linalg.norm(positions[:, None] - t[None], axis=2) <= max_distance_mm
         # A reported flaw is also correct when its boxes match the ground truth: superimposed

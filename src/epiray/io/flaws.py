@@ -1,8 +1,12 @@
 """flaws.json: the exact 3-D truth of simulated or superimposed flaws in a series.
 
 Format: a JSON list of objects ``{"id": int, "kind": str, "position_mm": [X, Y, Z],
-"size_mm": [a, b, c], "frames": [int, ...]}`` (part coordinates, full diameters, the 1-based
-frames in which the flaw is visible and has a ground-truth box).
+"size_mm": [a, b, c], "equivalent_diameter_mm": d, "frames": [int, ...],
+"boxes": [[x1, y1, x2, y2], ...]}`` (part coordinates; the full diameters of a pore or the
+extent of a shrinkage cluster; the diameter of the sphere of the flaw's volume; the 1-based
+frames in which the flaw is visible and has a ground-truth box, and that box in each, 0-based
+pixels). ``equivalent_diameter_mm`` and ``boxes`` are optional: series written before epiray
+recorded them lack them.
 """
 
 from __future__ import annotations
@@ -42,6 +46,12 @@ def write_flaws(path, flaws: list[dict]) -> None:
             "size_mm": [float(v) for v in np.asarray(flaw["size_mm"]).reshape(-1)],
             "frames": [int(v) for v in flaw.get("frames", [])],
         })
+        if flaw.get("equivalent_diameter_mm") is not None:
+            records[-1]["equivalent_diameter_mm"] = float(flaw["equivalent_diameter_mm"])
+        if flaw.get("boxes") is not None:
+            records[-1]["boxes"] = [[int(v) if float(v).is_integer() else float(v)
+                                     for v in np.asarray(box, dtype=np.float64).reshape(4)]
+                                    for box in flaw["boxes"]]
     # one flaw per line
     write_text_atomic(path, "[\n" + ",\n".join(json.dumps(r) for r in records) + "\n]\n")
 
@@ -65,8 +75,21 @@ def read_flaws(path) -> list[dict]:
             record["size_mm"] = [float(v) for v in record["size_mm"]]
             record["frames"] = [int(v) for v in record.get("frames", [])]
             record.setdefault("kind", "pore")
+            if record.get("equivalent_diameter_mm") is not None:
+                record["equivalent_diameter_mm"] = float(record["equivalent_diameter_mm"])
+            if record.get("boxes") is not None:
+                record["boxes"] = [[float(v) for v in box] for box in record["boxes"]]
         except (KeyError, TypeError, ValueError) as error:
             raise ValueError(f"{path}: flaw record {k} is malformed ({error!r})") from None
         if len(record["position_mm"]) != 3:
             raise ValueError(f"{path}: flaw record {k}: position_mm needs 3 values")
+        diameter = record.get("equivalent_diameter_mm")
+        if diameter is not None and not (np.isfinite(diameter) and diameter > 0):
+            raise ValueError(f"{path}: flaw record {k}: equivalent_diameter_mm must be a "
+                             f"positive number, not {diameter}")
+        boxes = record.get("boxes")
+        if boxes is not None and (len(boxes) != len(record["frames"])
+                                  or any(len(box) != 4 for box in boxes)):
+            raise ValueError(f"{path}: flaw record {k}: boxes needs one [x1, y1, x2, y2] "
+                             f"for each of its {len(record['frames'])} frames")
     return records

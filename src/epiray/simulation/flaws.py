@@ -76,6 +76,11 @@ class Void:
         return self.size_mm / 2
 
     @property
+    def volume_mm3(self) -> float:
+        """Volume of the void, ``pi / 6`` times the product of its diameters, mm^3."""
+        return float(np.pi / 6 * np.prod(self.size_mm))
+
+    @property
     def bounding_radius(self) -> float:
         """Radius of the smallest centred sphere holding the void, mm."""
         return float(self.semi_axes.max())

@@ -50,6 +50,19 @@ class Flaw:
         pts = np.vstack([v.surface(60) for v in self.voids])
         return pts.max(axis=0) - pts.min(axis=0)
 
+    @property
+    def volume_mm3(self) -> float:
+        """The metal the flaw lacks: the volume of its voids, mm^3."""
+        return float(sum(v.volume_mm3 for v in self.voids))
+
+    @property
+    def equivalent_diameter_mm(self) -> float:
+        """Diameter of the sphere of the flaw's volume, mm (the inspection's sizes,
+        :mod:`epiray.inspection.sizing`, are diameters of an equivalent sphere too). A
+        pore's is about its diameter (less when it is elongated); a shrinkage cluster's is
+        far less than its extent, its voids being small and apart."""
+        return float(np.cbrt(6.0 * self.volume_mm3 / np.pi))
+
     def box(self, model: ProjectionModel, pose: Pose, image_size) -> np.ndarray | None:
         """Pixel box ``[x1, y1, x2, y2]`` (0-based, integers) bounding the flaw's image.
 
@@ -65,11 +78,16 @@ class Flaw:
             return None
         return np.concatenate([low, high])
 
-    def to_record(self, frames: Sequence[int]) -> dict:
-        """The flaws.json record."""
-        return {"id": self.flaw_id, "kind": self.kind,
-                "position_mm": self.position_mm.tolist(), "size_mm": self.size_mm.tolist(),
-                "frames": [int(f) for f in frames]}
+    def to_record(self, frames: Sequence[int], boxes: Sequence | None = None) -> dict:
+        """The flaws.json record (:mod:`epiray.io.flaws`); ``boxes``: the flaw's
+        ground-truth box in each of ``frames``."""
+        record = {"id": self.flaw_id, "kind": self.kind,
+                  "position_mm": self.position_mm.tolist(), "size_mm": self.size_mm.tolist(),
+                  "equivalent_diameter_mm": self.equivalent_diameter_mm,
+                  "frames": [int(f) for f in frames]}
+        if boxes is not None:
+            record["boxes"] = [[int(v) for v in box] for box in boxes]
+        return record
 
 
 def visible(model: ProjectionModel, pose: Pose, points: np.ndarray, image_size,
@@ -138,9 +156,12 @@ def truth_boxes(flaws: Sequence[Flaw], model: ProjectionModel, poses: dict[int, 
         frame -> (K, 4) ``[x1, y1, x2, y2]`` 0-based.
     frames : dict
         flaw id -> sorted list of frames.
+    flaw_boxes : dict
+        flaw id -> its box in each of those frames, list of (4,) arrays.
     """
     boxes: dict[int, list] = {}
     frames: dict[int, list] = {f.flaw_id: [] for f in flaws}
+    flaw_boxes: dict[int, list] = {f.flaw_id: [] for f in flaws}
     for frame, pose in sorted(poses.items()):
         for flaw in flaws:
             if not visible(model, pose, flaw.position_mm[None], image_size, detector)[0]:
@@ -149,7 +170,8 @@ def truth_boxes(flaws: Sequence[Flaw], model: ProjectionModel, poses: dict[int, 
             if box is not None:
                 boxes.setdefault(frame, []).append(box)
                 frames[flaw.flaw_id].append(frame)
-    return {k: np.array(v) for k, v in boxes.items()}, frames
+                flaw_boxes[flaw.flaw_id].append(box)
+    return {k: np.array(v) for k, v in boxes.items()}, frames, flaw_boxes
 
 
 def random_flaws(part: Phantom, n: int, rng: np.random.Generator, *,

@@ -166,7 +166,7 @@ def simulate_sequence(out_dir, part: Phantom, poses: Sequence[Pose], *,
             check_pose(model, part, pose)
         except ValueError as error:
             raise ValueError(f"frame {frame}: {error}") from None
-    boxes, flaw_frames = truth_boxes(flaws, model, frames, image_size, detector)
+    boxes, flaw_frames, flaw_boxes = truth_boxes(flaws, model, frames, image_size, detector)
     out, tmp = prepare_output(out_dir, overwrite)
     try:
         streams = np.random.SeedSequence(seed).spawn(len(frames))
@@ -180,7 +180,8 @@ def simulate_sequence(out_dir, part: Phantom, poses: Sequence[Pose], *,
         write_hyperbolic_model(tmp / MODEL_FILE, model)
         write_manipulator_positions(tmp / POSES_FILE, list(frames.values()))
         write_ground_truth(tmp / TRUTH_FILE, boxes)
-        write_flaws(tmp / FLAWS_FILE, [f.to_record(flaw_frames[f.flaw_id]) for f in flaws])
+        write_flaws(tmp / FLAWS_FILE, [f.to_record(flaw_frames[f.flaw_id], flaw_boxes[f.flaw_id])
+                                       for f in flaws])
         for file_name, text in (extra_files or {}).items():
             (tmp / file_name).write_text(text)
         finish_output(tmp, out)

@@ -161,7 +161,7 @@ def superimpose_flaws(series, out_dir, n_flaws: int = 5, seed: int = 0, *,
     fov = Detector() if fov is None else fov
 
     def on_metal(candidate: Flaw) -> tuple[bool, int | None]:
-        boxes, seen = truth_boxes([candidate], model, poses, size, fov)
+        boxes, seen, _ = truth_boxes([candidate], model, poses, size, fov)
         for frame in seen[candidate.flaw_id]:
             box = boxes[frame][0].astype(int)
             patch = images[frame][box[1]:box[3] + 1, box[0]:box[2] + 1]
@@ -172,7 +172,7 @@ def superimpose_flaws(series, out_dir, n_flaws: int = 5, seed: int = 0, *,
         return bool(seen[candidate.flaw_id]), None
 
     def shows(candidate: Flaw) -> bool:
-        boxes, seen = truth_boxes([candidate], model, poses, size, fov)
+        boxes, seen, _ = truth_boxes([candidate], model, poses, size, fov)
         visible = 0
         for frame in seen[candidate.flaw_id]:
             box = boxes[frame][0].astype(int)
@@ -207,7 +207,7 @@ def superimpose_flaws(series, out_dir, n_flaws: int = 5, seed: int = 0, *,
                     f"does not fall on metal in frame {frame}"
                 raise ValueError(f"flaw {flaw.flaw_id} at "
                                  f"{np.round(flaw.position_mm, 1).tolist()} mm {where}")
-    added, flaw_frames = truth_boxes(list(flaws), model, poses, size, fov)
+    added, flaw_frames, flaw_boxes = truth_boxes(list(flaws), model, poses, size, fov)
     boxes = {}
     for f in frames:
         parts = list(series.ground_truth(f)) if series.has_ground_truth else []
@@ -240,7 +240,8 @@ def superimpose_flaws(series, out_dir, n_flaws: int = 5, seed: int = 0, *,
         write_manipulator_positions(tmp / POSES_FILE,
                                     [series.pose(f) for f in range(1, max(frames) + 1)])
         write_ground_truth(tmp / TRUTH_FILE, boxes)
-        write_flaws(tmp / FLAWS_FILE, [f.to_record(flaw_frames[f.flaw_id]) for f in flaws])
+        write_flaws(tmp / FLAWS_FILE, [f.to_record(flaw_frames[f.flaw_id], flaw_boxes[f.flaw_id])
+                                       for f in flaws])
         finish_output(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

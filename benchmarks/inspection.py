@@ -18,25 +18,28 @@ seeds (also by kind of flaw, pores and shrinkage clusters, and by kind and large
 recall against size, the probability of detection of NDT, with the hit/miss POD curve's a90
 and a90/95; by kind and equivalent diameter, the sphere of the metal a flaw lacks; and box
 and flaw level over the flaws of 2 mm and more by that measure alone, as ``epiray evaluate
---min-size 2`` counts them), with the missed flaws counted by what came closest to them (``epiray
-evaluate``'s lines: nothing tracked, an accepted flaw beyond 3 mm, or a refused track by its
-reason), and how well the 3-D uncertainty each flaw reports (``position_sigma_mm``)
-describes its error. The true flaws are also counted by how detectable they are: the SNR a
-matched filter knowing each flaw's exact image would reach against the clutter the detector
-faces there (the frame's difference to its flaw-free reference from the symmetric copies,
-without the flaw), over all the frames the flaw is in. A superimposed flaw's image is the
-superimposed frame minus the original, a simulated one's a noise-free render with the flaws
-minus one without (about 30 s a series). And by the inspection's own evidence: each true
-flaw's combined evidence (Fisher's method over the views its point projects into the casting
-in), found and missed, against the same measure at the tracks the inspection refused more
-than 10 mm from every flaw, the clutter a flaw has to stand out of.
+--min-size 2`` counts them), with the missed flaws counted by what came closest to them
+(``epiray evaluate``'s lines: nothing tracked, an accepted flaw beyond 3 mm, or a refused
+track by its reason), and how well the 3-D uncertainty each flaw reports
+(``position_sigma_mm``) describes its error. The true flaws are also counted by how
+detectable they are: the SNR a matched filter knowing each flaw's exact image would reach
+against the clutter the detector faces there (the frame's difference to its flaw-free
+reference from the symmetric copies, without the flaw), over all the frames the flaw is in.
+A superimposed flaw's image is the superimposed frame minus the original, a simulated one's
+a noise-free render with the flaws minus one without (about 30 s a series). And by the
+inspection's own evidence: each true flaw's combined evidence (Fisher's method over the
+views its point projects into the casting in), found and missed, against the same measure at
+the tracks the inspection refused more than 10 mm from every flaw, the clutter a flaw has to
+stand out of.
 
     ... --accuracy [--sup-seeds 0-3] [--sim-seeds 0-2] [--sup-blur PX] [--series-dir DIR]
         [--pod-figure PNG]
 
 ``docs/inspection.md`` gives the figures of every seed group, the first of them
 ``--sup-seeds 0-13,20-23,30-33 --sim-seeds 0-13,20-23,30-33`` (about 40 minutes, most of it
-generating the series; ``--series-dir`` keeps them for the next run).
+generating the series; ``--series-dir`` keeps them for the next run; a series kept from
+before flaws.json recorded equivalent diameters and boxes gives no figures by them, so
+delete it to have it written again).
 """
 
 from __future__ import annotations
@@ -66,9 +69,9 @@ FEW_VIEWS = 10  # a flaw in fewer frames entered or left the field at an end of 
 SNR_BANDS = (50.0, 100.0)  # the true flaws' recall is also counted in these SNR bands
 SIZE_BANDS_MM = (3.0, 4.0, 5.0)  # ... and in these bands of their largest extent
 EQUIVALENT_BANDS_MM = (1.5, 2.0, 3.0, 4.0)  # ... and of their equivalent diameter
-# The issue's "flaws of 2 mm and more" read by the metal a flaw lacks: the diameter of the
-# sphere of its volume, the size epiray measures (a shrinkage cluster's voids are far
-# smaller than its extent). The smaller flaws are then left out, as don't-care.
+# "Flaws of 2 mm and more" counted also by the metal a flaw lacks, the diameter of the sphere
+# of its volume (a shrinkage cluster's voids are far smaller than its extent); the smaller
+# flaws are then left out, as don't-care.
 MIN_SIZE_MM = 2.0
 # the found flaws' 3-D errors are counted by the depth sigma the inspection reports, mm
 SIGMA_Z_BANDS_MM = ((0.0, 0.5), (0.5, 1.0), (1.0, np.inf))

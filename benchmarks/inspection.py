@@ -359,7 +359,9 @@ def _summary(name, total):
                 if np.isfinite(diameters[of]).all():
                     print(f"   {plural} by equivalent diameter: "
                           + _size_bands(diameters[of], found[of], close[of],
-                                        EQUIVALENT_BANDS_MM), flush=True)
+                                        EQUIVALENT_BANDS_MM) + "; POD (logit in log "
+                          f"equivalent diameter): found {_pod_text(diameters[of], found[of])}",
+                          flush=True)
                 print(f"   POD of {plural} (hit/miss, logit in log largest extent): found "
                       f"{_pod_text(sizes[of], found[of])}; within 1 mm "
                       f"{_pod_text(sizes[of], close[of])}", flush=True)

@@ -148,6 +148,7 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
                  f" | 3-D error mean {e.mean() if e.size else np.nan:.2f} max "
                  f"{e.max() if e.size else np.nan:.2f} mm, <= 1 mm: {(e <= 1).sum()}/{e.size}")
         if total is not None:
+            document = results_to_dict(result)  # as results.json, for evaluate_series
             for key, value in (("recall", b.recall), ("precision", b.precision),
                                ("found", s.found), ("truth", s.truth),
                                ("false", len(result.flaws) - correct),
@@ -169,7 +170,7 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
                 total.setdefault("by_kind", []).extend(
                     zip(kinds, extents, equivalent, found, nearest, strict=True))
             if diameters is not None and np.isfinite(diameters).all():
-                _count_by_size(series, result, total)
+                _count_by_size(series, document, total)
             if true_extents is not None and kinds is not None:
                 measured = size_errors([f.position_mm for f in result.flaws],
                                        [f.size_mm for f in result.flaws], truth_positions,
@@ -177,7 +178,7 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
                 total.setdefault("size", []).extend(
                     (kind, error, bool(hit)) for kind, error, hit
                     in zip(kinds, measured, found, strict=True) if hit)
-            total.setdefault("missed", []).extend(_missed_kinds(series, result))
+            total.setdefault("missed", []).extend(_missed_kinds(series, document))
             if kinds is not None:
                 truth_evidence, clutter = _combined_evidence(series, result, truth_positions)
                 total.setdefault("combined", []).extend(
@@ -188,10 +189,11 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
     print(text, flush=True)
 
 
-def _count_by_size(series, result, total) -> None:
-    """Add the figures of ``epiray evaluate --min-size MIN_SIZE_MM`` to ``total``: tracked
-    box recall and precision, and the flaws found, counted and false."""
-    rows = evaluate_series(results_to_dict(result), series, min_size_mm=MIN_SIZE_MM)
+def _count_by_size(series, document, total) -> None:
+    """Add the figures of ``epiray evaluate --min-size MIN_SIZE_MM`` (of a results.json
+    ``document``) to ``total``: tracked box recall and precision, and the flaws found,
+    counted and false."""
+    rows = evaluate_series(document, series, min_size_mm=MIN_SIZE_MM)
     boxes = next(r for r in rows if r["result"] == "tracked" and r["level"] == "boxes")
     flaws = next(r for r in rows if r["level"] == "flaws (3-D)")
     for key, value in (("recall", boxes["recall"]), ("precision", boxes["precision"]),
@@ -200,11 +202,11 @@ def _count_by_size(series, result, total) -> None:
         total.setdefault("by_size", {}).setdefault(key, []).append(value)
 
 
-def _missed_kinds(series, result) -> list[str]:
+def _missed_kinds(series, document) -> list[str]:
     """What came closest to each missed flaw of flaws.json, as a kind without numbers:
     "nothing tracked", "an accepted flaw 3-10 mm off", or the refused track's reason."""
     kinds = []
-    for row in evaluate_series(results_to_dict(result), series):
+    for row in evaluate_series(document, series):
         for miss in row.get("missed", []):
             near = miss["nearest"]
             if near is None:

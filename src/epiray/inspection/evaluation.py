@@ -553,20 +553,22 @@ def _flaw_row(document, series, frames, truth, max_distance_mm, by_size=None) ->
                                     else by_size)
         records = [r for r in counted if not r["frames"] or set(r["frames"]) & set(frames)]
         t = np.array([r["position_mm"] for r in records]).reshape(-1, 3)
+        positions = np.array([f["position_mm"] for f in flaws],
+                             dtype=np.float64).reshape(-1, 3)
+        within = np.linalg.norm(positions[:, None] - t[None], axis=2) <= max_distance_mm
         if smaller:
             # What finds only a flaw that does not count is left out: near it in 3-D, or
             # following its boxes rather than the boxes that count.
-            near = [np.linalg.norm(t - f["position_mm"], axis=1).min(initial=np.inf)
-                    <= max_distance_mm for f in flaws]
-            ignored = ignored_flaws([f["position_mm"] for f in flaws],
-                                    [r["position_mm"] for r in smaller], max_distance_mm)
-            flaws = [f for f, n, i in zip(flaws, near, ignored, strict=True)
-                     if n or not (i or (_boxes_agree(document, f["id"], ignore)
-                                        and not _boxes_agree(document, f["id"], truth)))]
-        positions = np.array([f["position_mm"] for f in flaws],
-                             dtype=np.float64).reshape(-1, 3)
+            ignored = ignored_flaws(positions, [r["position_mm"] for r in smaller],
+                                    max_distance_mm)
+            keep = np.array([bool(n) or not (i or (_boxes_agree(document, f["id"], ignore)
+                                                   and not _boxes_agree(document, f["id"],
+                                                                        truth)))
+                             for f, n, i in zip(flaws, within.any(axis=1), ignored,
+                                                strict=True)], dtype=bool)
+            flaws = [f for f, k in zip(flaws, keep, strict=True) if k]
+            positions, within = positions[keep], within[keep]
         s = evaluate_flaws(positions, t, max_distance_mm)
-        within = np.linalg.norm(positions[:, None] - t[None], axis=2) <= max_distance_mm
         # A reported flaw is also correct when its boxes match the ground truth: superimposed
         # series keep the real flaws of the original in ground_truth.txt, not in flaws.json.
         correct = sum(bool(n) or _boxes_agree(document, flaw["id"], truth)

@@ -11,6 +11,7 @@ import numpy as np
 
 from ..geometry.model import ProjectionModel
 from ..geometry.pose import Pose
+from .appearance import appearance_point
 from .features import boxes_around, clip_boxes, region_features
 from .parameters import InspectionParameters
 from .potential import FrameEvidence
@@ -18,6 +19,8 @@ from .sizing import flaw_diameter
 from .tracking import Track, inside_mask
 from .verification import joint_refit
 from .views import ViewSet
+
+APPEARANCE_MARGIN_PX = 4.0  # background beyond a flaw's box, for its appearance's template
 
 
 @dataclass
@@ -147,14 +150,18 @@ def gap_views(views: ViewSet, frames: Sequence[FrameEvidence], point: np.ndarray
 def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence[int],
                   images: Mapping[int, np.ndarray], tracks: list[Track],
                   evidence: Sequence[FrameEvidence], params: InspectionParameters,
-                  mean_references: Sequence[np.ndarray | None] | None = None):
+                  mean_references: Sequence[np.ndarray | None] | None = None,
+                  log_images: Sequence[np.ndarray] | None = None,
+                  masks: Sequence[np.ndarray] | None = None):
     """Merge accepted tracks into flaws; boxes per view (union over merged tracks), and
     (``params.fill_gaps``) the predicted boxes of the flaws' gaps.
 
     A merged flaw's point is triangulated from its per-view centres (weighted by the members'
     evidence) and then, with ``mean_references`` and ``params.joint_point``, fitted to the
-    windows of all its views at once, as its members' were. With ``mean_references`` every
-    flaw's size is measured on the images as read against them; without, it has none.
+    windows of all its views at once, as its members' were. With ``mean_references`` and
+    ``params.appearance_point`` every flaw's point is then registered on its own appearance
+    (:mod:`epiray.inspection.appearance`), and its size measured on the images as read
+    against them; without references it has no size.
 
     Parameters
     ----------
@@ -173,6 +180,10 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
     mean_references : sequence of ndarray (H, W) or None, optional
         Per view the mean log image of its aligned copies (None: no reference), for the
         joint fit of a merged flaw's point.
+    log_images, masks : sequence of ndarray (H, W), optional
+        Per view its :func:`~epiray.inspection.potential.log_grey` and
+        :func:`~epiray.inspection.potential.casting_mask`, for the appearance's point
+        (without log images, there is none).
 
     Returns
     -------
@@ -185,6 +196,8 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
     shape = evidence[0].shape
     viewset = ViewSet(model, poses)
     fit_joint = mean_references is not None and params.reference_centres and params.joint_point
+    fit_appearance = (mean_references is not None and log_images is not None
+                      and params.appearance_point)
     raw = [images[f] for f in order]
     flaws = []
     for group in merge_tracks(accepted, params.merge_px):
@@ -209,6 +222,18 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
             if fit_joint:
                 position, residuals = joint_refit(viewset, raw, mean_references, views,
                                                   pixels, position, residuals, params)
+        if fit_appearance:
+            # the flaw's image with a margin for the background around it
+            radius = float(np.median(np.ptp(np.array(boxes).reshape(-1, 2, 2), axis=1).max(
+                axis=1))) / 2.0 + APPEARANCE_MARGIN_PX
+            fit = appearance_point(viewset, log_images, mean_references, views, position,
+                                   radius, masks=masks, robust_px=params.robust_px)
+            if (fit is not None and fit.moved_px <= params.joint_max_move_px
+                    and np.linalg.norm(fit.position - position) <= params.appearance_max_move_mm):
+                position = fit.position
+                pixels[np.searchsorted(views, fit.views)] = fit.pixels
+                residuals = np.linalg.norm(viewset.project(position[None], views)[:, 0]
+                                           - pixels, axis=1)
         rms = float(np.sqrt(np.nanmean(residuals ** 2)))
         flaw = Flaw(0, position, [order[k] for k in views], pixels,
                     np.array(boxes).reshape(-1, 4), rms, max(t.score for t in members),

@@ -12,11 +12,14 @@ and C0001 with superimposed flaws (seeds 0-9), checked on eight more seeds of ea
 measured on 50-53, generated before them and not looked at until then, and the two
 conditions of a ghost (see ``ghost_px``) likewise on 60-63; ``joint_point`` was written on
 the failures of seeds 0-13, 20-23, 30-33 and 40-43, checked on 50-53 and 60-63 and
-measured on 70-73, generated after it was written; ``ghost_min_contrast_ratio`` was set on
-the ghost candidates of all of those and measured on 80-85; ``background_min_score`` and
-``weak_score`` (with the evidence tail extrapolated against references, see
-:mod:`epiray.inspection.potential`) were set on C0001 and all of those seeds and measured
-on 90-97, generated before; ``weak_max_views`` was set on C0001's even frames with the
+measured on 70-73, generated after it was written (``appearance_point`` was written on
+one flaw of seed 41 whose point was 1.6 mm deep of the truth and checked on all the seeds
+of the benchmark, ``appearance_max_move_mm`` set on the two flaws of seeds 120-127 that it
+moved 3.7 and 11 mm away, and both measured on 128-135, generated afterwards);
+``ghost_min_contrast_ratio`` was set on the ghost candidates of all of those and measured
+on 80-85; ``background_min_score`` and ``weak_score`` (with the evidence tail extrapolated
+against references, see :mod:`epiray.inspection.potential`) were set on C0001 and all of
+those seeds and measured on 90-97, generated before; ``weak_max_views`` was set on C0001's even frames with the
 symmetry declared, checked on all of those seeds and measured on 100-107, generated
 before it; ``background_tolerance_factor`` was derived rather than chosen (three standard
 deviations), written on the rim pores of those seeds and measured on 110-117, generated
@@ -170,7 +173,20 @@ class InspectionParameters:
     joint_max_move_px : float
         The joint fit is kept only when it moves the point's projections by at most this
         (median over the views, px) from the per-view point: further, it has slid onto
-        something else.
+        something else. The same holds for the appearance's point (``appearance_point``)
+        from the point before it.
+    appearance_point : bool
+        Where the views have flaw-free references: last, register every flaw's views on
+        its own appearance, the mean of its windows resampled onto the casting's X-Y plane
+        through its point, and triangulate the registered centres, moved onto the
+        template's centroid (:mod:`epiray.inspection.appearance`). One Gaussian is no
+        model of a large pore's tilted dome or of a cluster's voids, and its misfit shifts
+        the centres differently in each view, millimetres of depth here.
+    appearance_max_move_mm : float
+        The appearance's point is kept only when it lies within this of the point before
+        it (mm; and its projections within ``joint_max_move_px``): the misfit it corrects
+        put the synthetic flaws 1-2.7 mm off, further it has slid onto a neighbour, or a
+        flaw seen in a few views at an end of the sequence onto a depth they hardly fix.
     symmetry_order : int
         Knowledge of the part: it repeats every ``360 / symmetry_order`` degrees about the
         casting z axis (a 5-spoke wheel: 5). A track whose symmetric copies show evidence too
@@ -300,6 +316,8 @@ class InspectionParameters:
     reference_centres: bool = True
     joint_point: bool = True
     joint_max_move_px: float = 4.0
+    appearance_point: bool = True
+    appearance_max_move_mm: float = 3.0
     symmetry_order: int = 0
     symmetry_ratio: float = 0.5
     copy_offset_deg: float = 3.0

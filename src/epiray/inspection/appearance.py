@@ -1,0 +1,299 @@
+"""A flaw's 3-D point registered on its own appearance, learnt from its views.
+
+The joint point (:mod:`epiray.inspection.multiview_fit`) explains every view with one
+Gaussian. A flaw's image is no Gaussian: a large pore is a blurred dome whose log contrast
+the thickness around it tilts (the detector's offset and glare, the beam's hardening), a
+shrinkage cluster is several voids, whose brightest ones a single blob follows. The centre a
+symmetric model gives shifts with the scale and the window, differently in each view, and
+with a rotation axis almost parallel to the beam a pixel of such shift is about 2 mm of
+depth. Rendered noise-free, the 31 simulated flaws the joint point placed more than 1 mm off
+have images whose centroids triangulate within 1 mm (median 0.34 mm for the pores, 0.26 mm
+for the clusters): the information is in the images, the model loses it.
+
+Here the model is the flaw's own appearance:
+
+1. Each view's window is resampled onto one grid in the casting's X-Y plane through the
+   point, through the projection's Jacobian, so that the part's rotation and the local
+   magnification are taken out and the flaw looks alike in every view.
+2. The view's flaw-free reference is subtracted, and what is left of the background,
+   fitted on the grid's outer ring (a plane and the reference's gradients: its local
+   sub-pixel misalignment, to first order), is removed; the mean over the views is the
+   template.
+3. Each view is registered to the template left without it (a 2-D shift by Gauss-Newton,
+   the template's amplitude and the background solved linearly per view).
+4. The point is triangulated from the registered centres and moved, within the grid's
+   plane, onto the template's centroid: the flaw's positive mass, which for a cluster is
+   the centroid of its voids' missing metal (in the log image a void adds its chord).
+
+Three rounds, each on the windows around the point as it then is.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import map_coordinates
+
+from .multiview_fit import MIN_COVERED, MIN_VIEWS, _residual, _solve
+from .views import ViewSet
+
+GRID_PX = 0.5  # template spacing, px of the views: finer than the pixels it is sampled from
+RING = 0.8  # the background is fitted beyond this fraction of the template's radius
+MAX_SHIFT_PX = 4.0  # a view registered further from the point's projection is refused
+ITERATIONS = 8  # Gauss-Newton steps of each view's registration
+
+
+@dataclass
+class AppearanceFit:
+    """The result of :func:`appearance_point`.
+
+    Attributes
+    ----------
+    position : ndarray, (3,)
+        The point, casting coordinates, mm.
+    views : ndarray of int, (V,)
+        The views registered to the template.
+    pixels : ndarray, (V, 2)
+        The flaw's centre in each of those views (registered, with the template's centroid
+        added), px.
+    moved_px : float
+        Median distance between the point's projections and the starting point's, px.
+    """
+
+    position: np.ndarray
+    views: np.ndarray
+    pixels: np.ndarray
+    moved_px: float
+
+
+@dataclass
+class _Stack:
+    """Per-view square windows, stacked (V, L, L): the log image minus the reference ``y``,
+    the reference's gradients ``ref_x``, ``ref_y``, where it is known ``known``; each
+    window's corner pixel ``corner`` (V, 2) and the view indices ``views`` (V,)."""
+
+    y: np.ndarray
+    ref_x: np.ndarray
+    ref_y: np.ndarray
+    known: np.ndarray
+    corner: np.ndarray
+    views: np.ndarray
+
+
+def _window(image: np.ndarray, gx: int, gy: int, half: int, fill) -> np.ndarray:
+    """The ``2 half + 1`` square of ``image`` centred on pixel ``(gx, gy)``, ``fill`` where it
+    leaves the image."""
+    h, w = image.shape
+    out = np.full((2 * half + 1, 2 * half + 1), fill, dtype=np.float64)
+    y0, y1 = max(gy - half, 0), min(gy + half + 1, h)
+    x0, x1 = max(gx - half, 0), min(gx + half + 1, w)
+    if y0 < y1 and x0 < x1:
+        out[y0 - gy + half:y1 - gy + half, x0 - gx + half:x1 - gx + half] = image[y0:y1, x0:x1]
+    return out
+
+
+def _stack(views: ViewSet, log_images: Sequence[np.ndarray],
+           references: Sequence[np.ndarray | None], masks: Sequence[np.ndarray] | None,
+           view_ids: np.ndarray, point: np.ndarray, half: int) -> _Stack | None:
+    """The windows of side ``2 half + 1`` around the point's projections, in the views that
+    have a reference (and, with ``masks``, the casting) over most of theirs."""
+    projected = views.project(point[None], view_ids)[:, 0]
+    ys, refs, known, corners, kept = [], [], [], [], []
+    for k, x in zip(view_ids, projected, strict=True):
+        if not np.isfinite(x).all() or references[k] is None:
+            continue
+        gx, gy = int(round(x[0])), int(round(x[1]))
+        ref = _window(references[k], gx, gy, half, np.nan)
+        covered = np.isfinite(ref)
+        if masks is not None:
+            covered &= _window(masks[k], gx, gy, half, 0.0) > 0
+        if covered.mean() < MIN_COVERED:
+            continue
+        ref = np.where(covered, ref, np.nanmean(ref[covered]))
+        # what the reference leaves: the flaw, and the background it misses
+        ys.append(np.where(covered, _window(log_images[k], gx, gy, half, 0.0) - ref, 0.0))
+        refs.append(ref)
+        known.append(covered)
+        corners.append((gx - half, gy - half))
+        kept.append(k)
+    if len(kept) < MIN_VIEWS:
+        return None
+    ref_y, ref_x = np.gradient(np.stack(refs), axis=(1, 2))
+    return _Stack(np.stack(ys), ref_x, ref_y, np.stack(known),
+                  np.array(corners, dtype=np.float64), np.array(kept, dtype=int))
+
+
+def _sample(stack: np.ndarray, rows: np.ndarray, cols: np.ndarray, fill: float) -> np.ndarray:
+    """Bilinear values of each layer of ``stack`` (V, A, B) at its own ``rows``, ``cols``
+    (V, N); ``fill`` outside."""
+    layer = np.broadcast_to(np.arange(stack.shape[0])[:, None], rows.shape)
+    return map_coordinates(stack, [layer.ravel(), rows.ravel(), cols.ravel()], order=1,
+                           mode="constant", cval=fill).reshape(rows.shape)
+
+
+def _template(st: _Stack, x: np.ndarray, j2: np.ndarray, grid: np.ndarray, radius_mm: float):
+    """Each view's background-free patch on the grid (V, S; NaN where unknown), and which
+    views cover enough of it (V,)."""
+    gx, gy = grid
+    u = x[:, 0, None] + j2[:, 0, 0, None] * gx + j2[:, 0, 1, None] * gy
+    v = x[:, 1, None] + j2[:, 1, 0, None] * gx + j2[:, 1, 1, None] * gy
+    rows, cols = v - st.corner[:, 1, None], u - st.corner[:, 0, None]
+    y = _sample(st.y, rows, cols, np.nan)
+    known = (_sample(st.known.astype(np.float64), rows, cols, 0.0) > 0.999) & np.isfinite(y)
+    columns = [np.ones_like(u), np.broadcast_to(gx, u.shape), np.broadcast_to(gy, u.shape),
+               _sample(st.ref_x, rows, cols, 0.0), _sample(st.ref_y, rows, cols, 0.0)]
+    basis = np.stack(columns, axis=2)
+    ring = (np.hypot(gx, gy) > RING * radius_mm)[None] & known
+    weight = ring.astype(np.float64)
+    beta, _ = _solve(basis * weight[..., None], np.nan_to_num(y) * weight)
+    patches = np.where(known, np.nan_to_num(y) - (basis @ beta[..., None])[..., 0], np.nan)
+    usable = (known.mean(axis=1) >= MIN_COVERED) & (ring.sum(axis=1) > 2 * basis.shape[2])
+    return patches, usable
+
+
+def _register(st: _Stack, x: np.ndarray, j2: np.ndarray, templates: np.ndarray,
+              spacing: float, radius_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each view's shift (V, 2) px that registers its window onto its template (V, G, G),
+    and whether it is bright and converged (V,)."""
+    n = (templates.shape[1] - 1) // 2
+    grad_y, grad_x = np.gradient(templates, spacing, axis=(1, 2))
+    side = st.y.shape[1]
+    half = (side - 1) // 2
+    o = np.arange(side, dtype=np.float64)
+    rows, cols = (np.broadcast_to(a.ravel(), (len(st.views), side * side))
+                  for a in np.meshgrid(o, o, indexing="ij"))
+    px_u, px_v = cols + st.corner[:, 0, None], rows + st.corner[:, 1, None]
+    inside = ((np.abs(px_u - x[:, 0, None]) <= radius_px)
+              & (np.abs(px_v - x[:, 1, None]) <= radius_px)
+              & st.known.reshape(len(st.views), -1))
+    weight = inside.astype(np.float64)
+    u, v = cols - half, rows - half
+    fixed = np.stack([np.ones_like(u), u, v, st.ref_x.reshape(u.shape),
+                      st.ref_y.reshape(u.shape)], axis=2)
+    data = st.y.reshape(u.shape) * weight
+    inverse_j = np.linalg.inv(j2)
+    shift = np.zeros((len(st.views), 2))
+    amplitude = np.zeros(len(st.views))
+    for _ in range(ITERATIONS):
+        du = px_u - (x[:, 0] + shift[:, 0])[:, None]
+        dv = px_v - (x[:, 1] + shift[:, 1])[:, None]
+        gx = inverse_j[:, 0, 0, None] * du + inverse_j[:, 0, 1, None] * dv
+        gy = inverse_j[:, 1, 0, None] * du + inverse_j[:, 1, 1, None] * dv
+        ri, ci = gy / spacing + n, gx / spacing + n
+        t = _sample(templates, ri, ci, 0.0)
+        tx, ty = _sample(grad_x, ri, ci, 0.0), _sample(grad_y, ri, ci, 0.0)
+        design = np.concatenate([t[..., None], fixed], axis=2) * weight[..., None]
+        beta, inverse = _solve(design, data)
+        residual = _residual(design, data, beta)
+        amplitude = beta[:, 0]
+        # d model / d shift: the template moves with the shift, d g / d shift = -J^-1
+        deriv = -amplitude[:, None, None] * (tx[..., None] * inverse_j[:, None, 0, :]
+                                             + ty[..., None] * inverse_j[:, None, 1, :])
+        deriv = deriv * weight[..., None]
+        deriv -= design @ (inverse @ (design.transpose(0, 2, 1) @ deriv))
+        normal = deriv.transpose(0, 2, 1) @ deriv + 1e-9 * np.eye(2)
+        step = np.linalg.solve(normal, (deriv.transpose(0, 2, 1) @ residual[..., None]))[..., 0]
+        length = np.hypot(*step.T)
+        step *= np.minimum(1.0, 1.0 / np.maximum(length, 1e-12))[:, None]  # at most 1 px
+        step[amplitude <= 0] = 0.0
+        shift += step
+        if length.max() < 1e-3:
+            break
+    good = (amplitude > 0) & (np.hypot(*shift.T) < MAX_SHIFT_PX) & np.isfinite(shift).all(axis=1)
+    return shift, good
+
+
+def appearance_point(views: ViewSet, log_images: Sequence[np.ndarray],
+                     references: Sequence[np.ndarray | None], view_ids, start,
+                     radius_px: float, *, masks: Sequence[np.ndarray] | None = None,
+                     rounds: int = 3, robust_px: float = 1.0) -> AppearanceFit | None:
+    """A flaw's 3-D point from its views registered on its own appearance.
+
+    Parameters
+    ----------
+    views : ViewSet
+    log_images : sequence of ndarray (H, W)
+        The log images (:func:`~epiray.inspection.potential.log_grey`), one per view of
+        ``views``.
+    references : sequence of ndarray (H, W) or None
+        Per view its flaw-free reference in the same units (NaN where unknown; e.g. the
+        mean of its aligned symmetric copies' log images), or None; views without one are
+        left out.
+    view_ids : array_like of int, (V,)
+        The views the flaw is seen in.
+    start : array_like, (3,)
+        The point to start from, casting coordinates, mm.
+    radius_px : float
+        Radius of the flaw's image with a margin for its background, px (the template
+        covers it; its outer ``1 - RING`` holds the background).
+    masks : sequence of ndarray of bool (H, W), optional
+        Per view the casting's image (:func:`~epiray.inspection.potential.casting_mask`):
+        pixels outside it are left out.
+    rounds : int
+        Template-and-registration rounds.
+    robust_px : float
+        Scale of the Cauchy weights of the triangulation of the registered centres, px.
+
+    Returns
+    -------
+    AppearanceFit or None
+        None when fewer than three views have a usable window or register, or when the
+        template is not brighter than its background (no void).
+
+    Examples
+    --------
+    >>> # see tests/test_inspection_appearance.py: an asymmetric flaw rendered in C0001's
+    >>> # views is placed on its centroid, where one Gaussian is not
+    """
+    point = np.asarray(start, dtype=np.float64).copy()
+    view_ids = np.asarray(view_ids, dtype=int)
+    first = views.project(point[None], view_ids)[:, 0]
+    fit = None
+    for _ in range(rounds):
+        x, jac = views.project_with_jacobian(point, view_ids)
+        j2 = jac.reshape(len(view_ids), 2, 3)[:, :, :2]  # px per mm along casting X, Y
+        if not (np.isfinite(x).all() and np.isfinite(j2).all()):
+            return None
+        scale = float(np.median(np.sqrt(np.abs(np.linalg.det(j2)))))
+        stretch = float(np.max(np.linalg.svd(j2, compute_uv=False))) / scale
+        half = int(np.ceil(radius_px * stretch)) + 2
+        st = _stack(views, log_images, references, masks, view_ids, point, half)
+        if st is None:
+            return None
+        x, jac = views.project_with_jacobian(point, st.views)
+        j2 = jac.reshape(len(st.views), 2, 3)[:, :, :2]
+        spacing, radius_mm = GRID_PX / scale, radius_px / scale
+        n = int(np.ceil(radius_mm / spacing))
+        g = np.arange(-n, n + 1) * spacing
+        gy, gx = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
+        patches, usable = _template(st, x, j2, (gx, gy), radius_mm)
+        if usable.sum() < MIN_VIEWS:
+            return None
+        seen = np.isfinite(patches) & usable[:, None]
+        total = np.where(seen, patches, 0.0).sum(axis=0)
+        count = seen.sum(axis=0)
+        template = total / np.maximum(count, 1)
+        disc = np.hypot(gx, gy) <= RING * radius_mm
+        if template[disc].sum() <= 0:  # no brighter than its background: no void
+            return None
+        # each view against the mean of the others: its own noise does not pull it
+        others = count[None] - seen
+        loo = np.where(others > 0, (total[None] - np.where(seen, patches, 0.0))
+                       / np.maximum(others, 1), template[None])
+        side = 2 * n + 1
+        shift, good = _register(st, x, j2, loo.reshape(-1, side, side), spacing, radius_px)
+        good &= usable
+        if good.sum() < MIN_VIEWS:
+            return None
+        registered = st.views[good]
+        centres = x[good] + shift[good]
+        point, _ = views.robust_refine(registered, centres, point, robust_px)
+        mass = np.clip(template, 0.0, None) * disc
+        offset = np.array([(mass * gx).sum(), (mass * gy).sum()]) / mass.sum()
+        point[:2] += offset
+        fit = (registered, centres + j2[good] @ offset)
+    registered, pixels = fit
+    moved = views.project(point[None], view_ids)[:, 0] - first
+    return AppearanceFit(point, registered, pixels, float(np.median(np.hypot(*moved.T))))

@@ -1,0 +1,94 @@
+"""A flaw's point registered on its own appearance (epiray.inspection.appearance), on synthetic
+log views with known 3-D points: a round blob, and two voids of unequal contrast whose
+centroid one Gaussian does not find."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from epiray import HyperbolicModel
+from epiray.inspection.appearance import appearance_point
+from epiray.inspection.multiview_fit import fit_blob_point
+from epiray.inspection.views import ViewSet
+from inspection_synth import synthetic_poses
+
+TRUTH = np.array([-60.0, -40.0, -15.0])
+START = TRUTH + [0.5, -0.5, 3.0]  # a per-view triangulation's typical depth error
+
+
+def _views(n: int = 10) -> ViewSet:
+    return ViewSet(HyperbolicModel.c0001(), synthetic_poses(n))
+
+
+def _scene(views: ViewSet, blobs, sigma: float, noise: float, seed: int):
+    """Log images (``log_grey`` units) of Gaussian blobs at 3-D points ``blobs`` [(point,
+    amplitude)] over a ramp with an edge of the part beside them, and the flaw-free log
+    images (the references)."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[:572, :768].astype(np.float64)
+    centre = views.project(TRUTH[None])[:, 0]
+    images, references = [], []
+    for k in range(len(views)):
+        edge = 12.0 * np.tanh((xx - centre[k, 0] - 10.0) / 2.0)
+        background = 225.0 + 0.1 * xx + 0.05 * yy + edge
+        flaw = np.zeros_like(xx)
+        for point, amplitude in blobs:
+            x, y = views.project(np.asarray(point)[None], [k])[0, 0]
+            flaw += amplitude * np.exp(-((xx - x) ** 2 + (yy - y) ** 2) / (2 * sigma ** 2))
+        images.append((background + flaw + rng.normal(0.0, noise, xx.shape)).astype(np.float32))
+        references.append(background.astype(np.float32))
+    return images, references
+
+
+def test_a_round_flaw_is_placed_on_its_point_from_a_start_3_mm_off_in_depth():
+    views = _views()
+    ids = np.arange(len(views))
+    for seed in range(3):
+        images, references = _scene(views, [(TRUTH, 6.0)], 3.0, 0.5, seed)
+        fit = appearance_point(views, images, references, ids, START, 12.0)
+        # a tenth of a pixel of noise in the centres is 0.15 mm of depth in these views
+        assert np.linalg.norm(fit.position - TRUTH) < 0.25
+        assert fit.views.tolist() == ids.tolist()
+        projected = views.project(fit.position[None], fit.views)[:, 0]
+        assert np.median(np.hypot(*(fit.pixels - projected).T)) < 0.3
+        assert 1.0 < fit.moved_px < 3.0  # 3 mm of depth is 1-2 px in these views
+
+
+def test_two_voids_are_placed_on_their_centroid_where_one_gaussian_follows_the_brighter():
+    """Two voids 3 mm apart in the casting's X-Y plane, one twice the contrast of the other:
+    their mass centroid is a third of the way from the brighter one. Their image turns with
+    the part from view to view."""
+    views = _views()
+    ids = np.arange(len(views))
+    bright, faint = TRUTH + [1.5, 0.0, 0.0], TRUTH - [1.5, 0.0, 0.0]
+    centroid = (2.0 * bright + faint) / 3.0
+    errors, gaussian = [], []
+    for seed in range(3):
+        images, references = _scene(views, [(bright, 8.0), (faint, 4.0)], 2.5, 0.5, seed)
+        fit = appearance_point(views, images, references, ids, START, 14.0)
+        errors.append(np.linalg.norm(fit.position - centroid))
+        one = fit_blob_point(views, images, references, ids, START, 4.0, 10)
+        gaussian.append(np.linalg.norm(one.position - centroid))
+    assert max(errors) < 0.3
+    assert min(gaussian) > 3.0 * max(errors)  # it lies 1.0-1.3 mm off
+
+
+def test_views_without_a_reference_are_left_out_and_too_few_give_none():
+    views = _views()
+    ids = np.arange(len(views))
+    images, references = _scene(views, [(TRUTH, 6.0)], 3.0, 0.5, seed=4)
+    references[0] = None
+    references[1] = np.full_like(references[1], np.nan)  # nothing known there
+    fit = appearance_point(views, images, references, ids, START, 12.0)
+    assert fit.views.tolist() == list(range(2, len(views)))
+    assert np.linalg.norm(fit.position - TRUTH) < 0.25
+    assert appearance_point(views, images, references, [0, 1, 2, 3], START, 12.0) is None
+    far = TRUTH + [2000.0, 0.0, 0.0]  # off every image
+    assert appearance_point(views, images, references, ids, far, 12.0) is None
+
+
+def test_a_dark_blob_registers_in_no_view():
+    views = _views()
+    images, references = _scene(views, [(TRUTH, -6.0)], 3.0, 0.5, seed=2)  # more metal
+    assert appearance_point(views, images, references, np.arange(len(views)), START,
+                            12.0) is None

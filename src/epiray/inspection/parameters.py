@@ -19,12 +19,12 @@ moved 3.7 and 11 mm away, and both measured on 128-135, generated afterwards);
 ``ghost_min_contrast_ratio`` was set on the ghost candidates of all of those and measured
 on 80-85; ``background_min_score`` and ``weak_score`` (with the evidence tail extrapolated
 against references, see :mod:`epiray.inspection.potential`) were set on C0001 and all of
-those seeds and measured on 90-97, generated before; ``weak_max_views`` was set on C0001's even frames with the
-symmetry declared, checked on all of those seeds and measured on 100-107, generated
-before it; ``background_tolerance_factor`` was derived rather than chosen (three standard
-deviations), written on the rim pores of those seeds and measured on 110-117, generated
-before it (see ``docs/inspection.md``, ``benchmarks/inspection.py`` and the notes of
-issue 5).
+those seeds and measured on 90-97, generated before; ``weak_max_views`` was set on
+C0001's even frames with the symmetry declared, checked on all of those seeds and measured
+on 100-107, generated before it; ``background_tolerance_factor`` was derived rather than
+chosen (three standard deviations), written on the rim pores of those seeds and measured
+on 110-117, generated before it (see ``docs/inspection.md``, ``benchmarks/inspection.py``
+and the notes of issue 5).
 """
 
 from __future__ import annotations

@@ -82,7 +82,7 @@ class _Stack:
     views: np.ndarray
 
 
-def _window(image: np.ndarray, gx: int, gy: int, half: int, fill) -> np.ndarray:
+def _window(image: np.ndarray, gx: int, gy: int, half: int, fill: float) -> np.ndarray:
     """The ``2 half + 1`` square of ``image`` centred on pixel ``(gx, gy)``, ``fill`` where it
     leaves the image."""
     h, w = image.shape
@@ -133,9 +133,12 @@ def _sample(stack: np.ndarray, rows: np.ndarray, cols: np.ndarray, fill: float) 
                            mode="constant", cval=fill).reshape(rows.shape)
 
 
-def _template(st: _Stack, x: np.ndarray, j2: np.ndarray, grid: np.ndarray, radius_mm: float):
-    """Each view's background-free patch on the grid (V, S; NaN where unknown), and which
-    views cover enough of it (V,)."""
+def _template(st: _Stack, x: np.ndarray, j2: np.ndarray,
+              grid: tuple[np.ndarray, np.ndarray], radius_mm: float
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Each view's background-free patch on the grid of offsets ``grid`` (X, Y; (S,) each,
+    mm) around its projection ``x`` (V, 2) through ``j2`` (V, 2, 2) px/mm: (V, S), NaN where
+    unknown; and which views cover enough of it (V,)."""
     gx, gy = grid
     u = x[:, 0, None] + j2[:, 0, 0, None] * gx + j2[:, 0, 1, None] * gy
     v = x[:, 1, None] + j2[:, 1, 0, None] * gx + j2[:, 1, 1, None] * gy
@@ -156,7 +159,8 @@ def _template(st: _Stack, x: np.ndarray, j2: np.ndarray, grid: np.ndarray, radiu
 def _register(st: _Stack, x: np.ndarray, j2: np.ndarray, templates: np.ndarray,
               spacing: float, radius_px: float) -> tuple[np.ndarray, np.ndarray]:
     """Each view's shift (V, 2) px that registers its window onto its template (V, G, G),
-    and whether it is bright and converged (V,)."""
+    and whether the view is usable: the template's amplitude there positive, the shift
+    under ``MAX_SHIFT_PX`` (V,)."""
     n = (templates.shape[1] - 1) // 2
     grad_y, grad_x = np.gradient(templates, spacing, axis=(1, 2))
     side = st.y.shape[1]
@@ -232,7 +236,7 @@ def appearance_point(views: ViewSet, log_images: Sequence[np.ndarray],
         Per view the casting's image (:func:`~epiray.inspection.potential.casting_mask`):
         pixels outside it are left out.
     rounds : int
-        Template-and-registration rounds.
+        Template-and-registration rounds (at least 1).
     robust_px : float
         Scale of the Cauchy weights of the triangulation of the registered centres, px.
 
@@ -247,6 +251,8 @@ def appearance_point(views: ViewSet, log_images: Sequence[np.ndarray],
     >>> # see tests/test_inspection_appearance.py: an asymmetric flaw rendered in C0001's
     >>> # views is placed on its centroid, where one Gaussian is not
     """
+    if rounds < 1:
+        raise ValueError(f"rounds must be at least 1, got {rounds}")
     point = np.asarray(start, dtype=np.float64).copy()
     view_ids = np.asarray(view_ids, dtype=int)
     first = views.project(point[None], view_ids)[:, 0]

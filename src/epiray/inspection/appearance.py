@@ -72,14 +72,15 @@ class AppearanceFit:
 class _Stack:
     """Per-view square windows, stacked (V, L, L): the log image minus the reference ``y``,
     the reference's gradients ``ref_x``, ``ref_y``, where it is known ``known``; each
-    window's corner pixel ``corner`` (V, 2) and the view indices ``views`` (V,)."""
+    window's corner pixel ``corner`` (V, 2) and where its views stand among those asked
+    for, ``picked`` (V,)."""
 
     y: np.ndarray
     ref_x: np.ndarray
     ref_y: np.ndarray
     known: np.ndarray
     corner: np.ndarray
-    views: np.ndarray
+    picked: np.ndarray
 
 
 def _window(image: np.ndarray, gx: int, gy: int, half: int, fill: float) -> np.ndarray:
@@ -94,15 +95,15 @@ def _window(image: np.ndarray, gx: int, gy: int, half: int, fill: float) -> np.n
     return out
 
 
-def _stack(views: ViewSet, log_images: Sequence[np.ndarray],
-           references: Sequence[np.ndarray | None], masks: Sequence[np.ndarray] | None,
-           view_ids: np.ndarray, point: np.ndarray, half: int) -> _Stack | None:
-    """The windows of side ``2 half + 1`` around the point's projections, in the views that
-    have a reference (and, with ``masks``, the casting) over most of theirs."""
-    projected = views.project(point[None], view_ids)[:, 0]
+def _stack(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray | None],
+           masks: Sequence[np.ndarray] | None, view_ids: np.ndarray, projected: np.ndarray,
+           half: int) -> _Stack | None:
+    """The windows of side ``2 half + 1`` around the point's projections ``projected``
+    (V, 2) in the views ``view_ids``, in those that have a reference (and, with ``masks``, the
+    casting) over most of theirs."""
     ys, refs, known, corners, kept = [], [], [], [], []
-    for k, x in zip(view_ids, projected, strict=True):
-        if not np.isfinite(x).all() or references[k] is None:
+    for position, (k, x) in enumerate(zip(view_ids, projected, strict=True)):
+        if references[k] is None:
             continue
         gx, gy = int(round(x[0])), int(round(x[1]))
         ref = _window(references[k], gx, gy, half, np.nan)
@@ -117,7 +118,7 @@ def _stack(views: ViewSet, log_images: Sequence[np.ndarray],
         refs.append(ref)
         known.append(covered)
         corners.append((gx - half, gy - half))
-        kept.append(k)
+        kept.append(position)
     if len(kept) < MIN_VIEWS:
         return None
     ref_y, ref_x = np.gradient(np.stack(refs), axis=(1, 2))
@@ -145,13 +146,14 @@ def _template(st: _Stack, x: np.ndarray, j2: np.ndarray,
     rows, cols = v - st.corner[:, 1, None], u - st.corner[:, 0, None]
     y = _sample(st.y, rows, cols, np.nan)
     known = (_sample(st.known.astype(np.float64), rows, cols, 0.0) > 0.999) & np.isfinite(y)
+    y = np.nan_to_num(y)
     columns = [np.ones_like(u), np.broadcast_to(gx, u.shape), np.broadcast_to(gy, u.shape),
                _sample(st.ref_x, rows, cols, 0.0), _sample(st.ref_y, rows, cols, 0.0)]
     basis = np.stack(columns, axis=2)
     ring = (np.hypot(gx, gy) > RING * radius_mm)[None] & known
     weight = ring.astype(np.float64)
-    beta, _ = _solve(basis * weight[..., None], np.nan_to_num(y) * weight)
-    patches = np.where(known, np.nan_to_num(y) - (basis @ beta[..., None])[..., 0], np.nan)
+    beta, _ = _solve(basis * weight[..., None], y * weight)
+    patches = np.where(known, y - (basis @ beta[..., None])[..., 0], np.nan)
     usable = (known.mean(axis=1) >= MIN_COVERED) & (ring.sum(axis=1) > 2 * basis.shape[2])
     return patches, usable
 
@@ -166,20 +168,21 @@ def _register(st: _Stack, x: np.ndarray, j2: np.ndarray, templates: np.ndarray,
     side = st.y.shape[1]
     half = (side - 1) // 2
     o = np.arange(side, dtype=np.float64)
-    rows, cols = (np.broadcast_to(a.ravel(), (len(st.views), side * side))
+    count = len(st.picked)
+    rows, cols = (np.broadcast_to(a.ravel(), (count, side * side))
                   for a in np.meshgrid(o, o, indexing="ij"))
     px_u, px_v = cols + st.corner[:, 0, None], rows + st.corner[:, 1, None]
     inside = ((np.abs(px_u - x[:, 0, None]) <= radius_px)
               & (np.abs(px_v - x[:, 1, None]) <= radius_px)
-              & st.known.reshape(len(st.views), -1))
+              & st.known.reshape(count, -1))
     weight = inside.astype(np.float64)
     u, v = cols - half, rows - half
     fixed = np.stack([np.ones_like(u), u, v, st.ref_x.reshape(u.shape),
                       st.ref_y.reshape(u.shape)], axis=2)
     data = st.y.reshape(u.shape) * weight
     inverse_j = np.linalg.inv(j2)
-    shift = np.zeros((len(st.views), 2))
-    amplitude = np.zeros(len(st.views))
+    shift = np.zeros((count, 2))
+    amplitude = np.zeros(count)
     for _ in range(ITERATIONS):
         du = px_u - (x[:, 0] + shift[:, 0])[:, None]
         dv = px_v - (x[:, 1] + shift[:, 1])[:, None]
@@ -265,11 +268,10 @@ def appearance_point(views: ViewSet, log_images: Sequence[np.ndarray],
         scale = float(np.median(np.sqrt(np.abs(np.linalg.det(j2)))))
         stretch = float(np.max(np.linalg.svd(j2, compute_uv=False))) / scale
         half = int(np.ceil(radius_px * stretch)) + 2
-        st = _stack(views, log_images, references, masks, view_ids, point, half)
+        st = _stack(log_images, references, masks, view_ids, x, half)
         if st is None:
             return None
-        x, jac = views.project_with_jacobian(point, st.views)
-        j2 = jac.reshape(len(st.views), 2, 3)[:, :, :2]
+        x, j2 = x[st.picked], j2[st.picked]  # the views with a window
         spacing, radius_mm = GRID_PX / scale, radius_px / scale
         n = int(np.ceil(radius_mm / spacing))
         g = np.arange(-n, n + 1) * spacing
@@ -293,7 +295,7 @@ def appearance_point(views: ViewSet, log_images: Sequence[np.ndarray],
         good &= usable
         if good.sum() < MIN_VIEWS:
             return None
-        registered = st.views[good]
+        registered = view_ids[st.picked[good]]
         centres = x[good] + shift[good]
         point, _ = views.robust_refine(registered, centres, point, robust_px)
         mass = np.clip(template, 0.0, None) * disc

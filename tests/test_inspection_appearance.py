@@ -92,3 +92,46 @@ def test_a_dark_blob_registers_in_no_view():
     images, references = _scene(views, [(TRUTH, -6.0)], 3.0, 0.5, seed=2)  # more metal
     assert appearance_point(views, images, references, np.arange(len(views)), START,
                             12.0) is None
+
+
+def _dome_scene(views: ViewSet, centre: np.ndarray, radius_mm: float, tilt_per_mm: float,
+                amplitude: float, noise: float, seed: int):
+    """Log images of a void's dome (a ball's chord profile, radius ``radius_mm``) lying in
+    the casting's X-Y plane through ``centre``, its contrast tilted along casting X by
+    ``tilt_per_mm`` (as the metal's thickness around a pore tilts it), blurred by 1.5 px,
+    over the ramp of :func:`_scene`; and the flaw-free images."""
+    from scipy.ndimage import gaussian_filter
+
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[:572, :768].astype(np.float64)
+    ids = np.arange(len(views))
+    x, jac = views.project_with_jacobian(centre, ids)
+    inverse = np.linalg.inv(jac.reshape(len(ids), 2, 3)[:, :, :2])  # mm per px, X-Y plane
+    images, references = [], []
+    for k in ids:
+        du, dv = xx - x[k, 0], yy - x[k, 1]
+        gx = inverse[k, 0, 0] * du + inverse[k, 0, 1] * dv
+        gy = inverse[k, 1, 0] * du + inverse[k, 1, 1] * dv
+        chord = np.sqrt(np.clip(1.0 - (gx ** 2 + gy ** 2) / radius_mm ** 2, 0.0, None))
+        flaw = gaussian_filter(amplitude * chord * (1.0 + tilt_per_mm * gx), 1.5)
+        background = 225.0 + 0.1 * xx + 0.05 * yy
+        images.append(background + flaw + rng.normal(0.0, noise, xx.shape))
+        references.append(background)
+    return images, references
+
+
+def test_a_flaw_larger_than_the_radius_asked_for_is_measured_whole():
+    """A 7 mm pore whose contrast the thickness tilts: its missing metal's centroid lies
+    ``tilt R^2 / 5`` along X from its centre (a ball's chord weights x^2 by R^2 / 5). Asked
+    for a template of 8 px, a third of its image's radius, the appearance finds its image's
+    extent and fits it whole: the same point as asked for 24 px, on the centroid."""
+    views = _views(12)
+    ids = np.arange(len(views))
+    radius_mm, tilt = 3.5, 0.2
+    centroid = TRUTH + [tilt * radius_mm ** 2 / 5.0, 0.0, 0.0]  # 0.49 mm from the centre
+    for seed in range(2):
+        images, references = _dome_scene(views, TRUTH, radius_mm, tilt, 8.0, 0.5, seed)
+        small = appearance_point(views, images, references, ids, TRUTH, 8.0)
+        large = appearance_point(views, images, references, ids, TRUTH, 24.0)
+        assert np.linalg.norm(small.position - centroid) < 0.15
+        assert np.linalg.norm(small.position - large.position) < 0.12

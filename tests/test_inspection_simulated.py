@@ -153,23 +153,23 @@ def test_simulated_half_turn_meets_the_targets(wheel_36):
     scores = evaluate_flaws(found, truth)
     boxes = evaluate_boxes(result.detections, {f: series.ground_truth(f) for f in series.frames})
     # Measured (seed 0): 6 of 6 flaws, none false; boxes R 0.975, P 0.987; 3-D error mean
-    # 0.70 mm, 5 of 6 within 1 mm, max 2.36 mm. With the centres of the difference images
+    # 0.51 mm, 5 of 6 within 1 mm, max 1.20 mm. With the centres of the difference images
     # alone (reference_centres off) the mean was 1.0 mm and the max 2.7 mm: a flaw over a
     # seam along an edge lost its part there. The max is the 7.9 mm pore on the rim, seen
     # over 65 degrees: triangulated per-view centres put it 1.03 mm off, the joint point (a
     # Gaussian of 6 px on its peaked profile) 1.61 mm, its appearance (the last step) 2.36
-    # mm, where the rays run along the rim (docs/inspection.md, section 10). The appearance
-    # also brings a pore from 0.32 to 0.15 mm and takes the shrinkage cluster from 0.38 to
-    # 0.72 mm; on the 52 such series it gives 251 of the found flaws of 2 mm and more
-    # within 1 mm instead of 240.
+    # mm with a template of the 10 px its boxes give, 1.20 mm with one of the 16 px its
+    # image reaches (docs/inspection.md, sections 3 and 10). The appearance also brings a
+    # pore from 0.32 to 0.15 mm and takes the shrinkage cluster from 0.38 to 0.72 mm.
     assert scores.found == 6 and scores.flaws == scores.correct
     assert boxes.recall >= 0.95 and boxes.precision >= 0.95
-    assert sum(e <= 1.0 for e in scores.errors_mm) >= 5 and max(scores.errors_mm) < 2.5
+    assert sum(e <= 1.0 for e in scores.errors_mm) >= 5 and max(scores.errors_mm) < 1.5
     # Each flaw reports its uncertainty: depth (Z) is the weak direction, by a few tenths of
     # a millimetre to a millimetre, and it describes the depth error except for a bias.
     # Measured (seed 0): sigma_z 0.15-1.10 mm, every |error_z| under 1.2 sigma_z but the rim
-    # pore's, 4.3 sigma_z: its registered centres agree with each other, and the bias they
-    # share along the rim is what the residuals cannot show.
+    # pore's, 1.7 sigma_z (4.3 with the smaller template): its registered centres agree
+    # with each other, and the bias they share along the rim is what the residuals cannot
+    # show.
     sigma_z = np.array([f.position_sigma_mm[2] for f in result.flaws])
     assert np.all(sigma_z > 0) and np.all(sigma_z < 3.0)
     nearest = np.linalg.norm(found[:, None] - truth[None], axis=2).argmin(axis=0)

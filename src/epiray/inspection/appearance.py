@@ -25,11 +25,17 @@ Here the model is the flaw's own appearance:
    plane, onto the template's centroid: the flaw's positive mass, which for a cluster is
    the centroid of its voids' missing metal (in the log image a void adds its chord).
 
-Three rounds, each on the windows around the point as it then is.
+Three rounds, each on the windows around the point as it then is. The template must cover
+the flaw's whole image, or the background fitted on its ring takes the flaw's edge for
+background: a flaw's boxes (whose radius the detections' features measure within 12 px) are
+smaller than the image of a large pore. So the radius asked for is widened, where the flaw
+reaches further, to the flaw's own extent: where the median radial profile of its views'
+differences to their references falls under a tenth of its peak.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -43,6 +49,8 @@ GRID_PX = 0.5  # template spacing, px of the views: finer than the pixels it is 
 RING = 0.8  # the background is fitted beyond this fraction of the template's radius
 MAX_SHIFT_PX = 4.0  # a view registered further from the point's projection is refused
 ITERATIONS = 8  # Gauss-Newton steps of each view's registration
+EXTENT_FRACTION = 0.1  # a flaw's image ends where its radial profile falls under this of its peak
+EXTENT_REACH = 3.0  # its end is looked for out to this many times the radius asked for
 
 
 @dataclass
@@ -97,10 +105,10 @@ def _window(image: np.ndarray, gx: int, gy: int, half: int, fill: float) -> np.n
 
 def _stack(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray | None],
            masks: Sequence[np.ndarray] | None, view_ids: np.ndarray, projected: np.ndarray,
-           half: int) -> _Stack | None:
+           half: int, min_covered: float = MIN_COVERED) -> _Stack | None:
     """The windows of side ``2 half + 1`` around the point's projections ``projected``
     (V, 2) in the views ``view_ids``, in those that have a reference (and, with ``masks``, the
-    casting) over most of theirs."""
+    casting) over at least ``min_covered`` of theirs."""
     ys, refs, known, corners, kept = [], [], [], [], []
     for position, (k, x) in enumerate(zip(view_ids, projected, strict=True)):
         if references[k] is None:
@@ -110,7 +118,7 @@ def _stack(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray | N
         covered = np.isfinite(ref)
         if masks is not None:
             covered &= _window(masks[k], gx, gy, half, 0.0) > 0
-        if covered.mean() < MIN_COVERED:
+        if covered.mean() < min_covered or not covered.any():
             continue
         ref = np.where(covered, ref, np.nanmean(ref[covered]))
         # what the reference leaves: the flaw, and the background it misses
@@ -212,53 +220,51 @@ def _register(st: _Stack, x: np.ndarray, j2: np.ndarray, templates: np.ndarray,
     return shift, good
 
 
-def appearance_point(views: ViewSet, log_images: Sequence[np.ndarray],
-                     references: Sequence[np.ndarray | None], view_ids, start,
-                     radius_px: float, *, masks: Sequence[np.ndarray] | None = None,
-                     rounds: int = 3, robust_px: float = 1.0) -> AppearanceFit | None:
-    """A flaw's 3-D point from its views registered on its own appearance.
+def _extent_px(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray | None],
+               masks: Sequence[np.ndarray] | None, view_ids: np.ndarray, projected: np.ndarray,
+               reach_px: float) -> float:
+    """How far a flaw's image reaches from the point's projections ``projected`` (V, 2),
+    px: the radius where the median over the views of the radial profile of the log image
+    minus the reference first falls under ``EXTENT_FRACTION`` of its central excess over the
+    background (the profile's median beyond three quarters of ``reach_px``), or those three
+    quarters where it does not. 0 where there is no central excess or fewer than
+    ``MIN_VIEWS`` views have a reference there."""
+    half = int(np.ceil(reach_px))
+    st = _stack(log_images, references, masks, view_ids, projected, half, min_covered=0.0)
+    if st is None:
+        return 0.0
+    count, side = st.y.shape[:2]
+    o = np.arange(side, dtype=np.float64)
+    x = projected[st.picked]
+    du = o[None, None, :] + st.corner[:, 0, None, None] - x[:, 0, None, None]
+    dv = o[None, :, None] + st.corner[:, 1, None, None] - x[:, 1, None, None]
+    bins = half + 1
+    radius = np.hypot(du, dv).astype(int)  # (V, side, side), 1-px annuli
+    use = st.known & (radius < bins)
+    index = (np.arange(count)[:, None, None] * bins + radius)[use]
+    sums = np.bincount(index, st.y[use], minlength=count * bins).reshape(count, bins)
+    counts = np.bincount(index, minlength=count * bins).reshape(count, bins)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        profiles = np.where(counts > 0, sums / counts, np.nan)
+    with warnings.catch_warnings():  # annuli no view knows are NaN and left out
+        warnings.simplefilter("ignore", RuntimeWarning)
+        profile = np.nanmedian(profiles, axis=0)
+        outer = int(0.75 * half)
+        background = np.nanmedian(profile[outer:])
+        peak = np.nanmax(profile[:4]) - background
+    if not peak > 0:
+        return 0.0
+    below = np.flatnonzero(profile[:outer] - background < EXTENT_FRACTION * peak)
+    return float(below[0]) if below.size else float(outer)
 
-    Parameters
-    ----------
-    views : ViewSet
-    log_images : sequence of ndarray (H, W)
-        The log images (:func:`~epiray.inspection.potential.log_grey`), one per view of
-        ``views``.
-    references : sequence of ndarray (H, W) or None
-        Per view its flaw-free reference in the same units (NaN where unknown; e.g. the
-        mean of its aligned symmetric copies' log images), or None; views without one are
-        left out.
-    view_ids : array_like of int, (V,)
-        The views the flaw is seen in.
-    start : array_like, (3,)
-        The point to start from, casting coordinates, mm.
-    radius_px : float
-        Radius of the flaw's image with a margin for its background, px (the template
-        covers it; its outer ``1 - RING`` holds the background).
-    masks : sequence of ndarray of bool (H, W), optional
-        Per view the casting's image (:func:`~epiray.inspection.potential.casting_mask`):
-        pixels outside it are left out.
-    rounds : int
-        Template-and-registration rounds (at least 1).
-    robust_px : float
-        Scale of the Cauchy weights of the triangulation of the registered centres, px.
 
-    Returns
-    -------
-    AppearanceFit or None
-        None when fewer than three views have a usable window or register, or when the
-        template is not brighter than its background (no void).
-
-    Examples
-    --------
-    >>> # see tests/test_inspection_appearance.py: an asymmetric flaw rendered in C0001's
-    >>> # views is placed on its centroid, where one Gaussian is not
-    """
-    if rounds < 1:
-        raise ValueError(f"rounds must be at least 1, got {rounds}")
-    point = np.asarray(start, dtype=np.float64).copy()
-    view_ids = np.asarray(view_ids, dtype=int)
-    first = views.project(point[None], view_ids)[:, 0]
+def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
+            references: Sequence[np.ndarray | None], masks: Sequence[np.ndarray] | None,
+            view_ids: np.ndarray, start: np.ndarray, radius_px: float, rounds: int,
+            robust_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """:func:`appearance_point`'s rounds with the template's radius ``radius_px``: the point
+    (3,) mm, the views registered (V,) and their centres (V, 2) px; or None."""
+    point = start.copy()
     fit = None
     for _ in range(rounds):
         x, jac = views.project_with_jacobian(point, view_ids)
@@ -303,5 +309,72 @@ def appearance_point(views: ViewSet, log_images: Sequence[np.ndarray],
         point[:2] += offset
         fit = (registered, centres + j2[good] @ offset)
     registered, pixels = fit
+    return point, registered, pixels
+
+
+def appearance_point(views: ViewSet, log_images: Sequence[np.ndarray],
+                     references: Sequence[np.ndarray | None], view_ids, start,
+                     radius_px: float, *, masks: Sequence[np.ndarray] | None = None,
+                     rounds: int = 3, robust_px: float = 1.0) -> AppearanceFit | None:
+    """A flaw's 3-D point from its views registered on its own appearance.
+
+    Parameters
+    ----------
+    views : ViewSet
+    log_images : sequence of ndarray (H, W)
+        The log images (:func:`~epiray.inspection.potential.log_grey`), one per view of
+        ``views``.
+    references : sequence of ndarray (H, W) or None
+        Per view its flaw-free reference in the same units (NaN where unknown; e.g. the
+        mean of its aligned symmetric copies' log images), or None; views without one are
+        left out.
+    view_ids : array_like of int, (V,)
+        The views the flaw is seen in.
+    start : array_like, (3,)
+        The point to start from, casting coordinates, mm.
+    radius_px : float
+        Radius of the flaw's image with a margin for its background, px (the template
+        covers it; its outer ``1 - RING`` holds the background). Where the flaw's measured
+        extent (:data:`EXTENT_FRACTION`, looked for out to ``EXTENT_REACH`` times this)
+        reaches beyond ``RING * radius_px``, the radius is ``extent / RING`` instead, unless
+        too few views cover that larger window.
+    masks : sequence of ndarray of bool (H, W), optional
+        Per view the casting's image (:func:`~epiray.inspection.potential.casting_mask`):
+        pixels outside it are left out.
+    rounds : int
+        Template-and-registration rounds (at least 1).
+    robust_px : float
+        Scale of the Cauchy weights of the triangulation of the registered centres, px.
+
+    Returns
+    -------
+    AppearanceFit or None
+        None when fewer than three views have a usable window or register, or when the
+        template is not brighter than its background (no void).
+
+    Examples
+    --------
+    >>> # see tests/test_inspection_appearance.py: an asymmetric flaw rendered in C0001's
+    >>> # views is placed on its centroid, where one Gaussian is not
+    """
+    if rounds < 1:
+        raise ValueError(f"rounds must be at least 1, got {rounds}")
+    start = np.asarray(start, dtype=np.float64)
+    view_ids = np.asarray(view_ids, dtype=int)
+    first = views.project(start[None], view_ids)[:, 0]
+    if not np.isfinite(first).all():
+        return None
+    extent = _extent_px(log_images, references, masks, view_ids, first,
+                        EXTENT_REACH * radius_px)
+    fit = None
+    if extent > RING * radius_px:  # the flaw reaches into the ring its background is fitted on
+        fit = _rounds(views, log_images, references, masks, view_ids, start, extent / RING,
+                      rounds, robust_px)
+    if fit is None:  # or its larger window is not covered in enough views
+        fit = _rounds(views, log_images, references, masks, view_ids, start, radius_px,
+                      rounds, robust_px)
+    if fit is None:
+        return None
+    point, registered, pixels = fit
     moved = views.project(point[None], view_ids)[:, 0] - first
     return AppearanceFit(point, registered, pixels, float(np.median(np.hypot(*moved.T))))

@@ -5,6 +5,7 @@ centroid one Gaussian does not find."""
 from __future__ import annotations
 
 import numpy as np
+from scipy.ndimage import gaussian_filter
 
 from epiray import HyperbolicModel
 from epiray.inspection.appearance import appearance_point
@@ -99,9 +100,7 @@ def _dome_scene(views: ViewSet, centre: np.ndarray, radius_mm: float, tilt_per_m
     """Log images of a void's dome (a ball's chord profile, radius ``radius_mm``) lying in
     the casting's X-Y plane through ``centre``, its contrast tilted along casting X by
     ``tilt_per_mm`` (as the metal's thickness around a pore tilts it), blurred by 1.5 px,
-    over the ramp of :func:`_scene`; and the flaw-free images."""
-    from scipy.ndimage import gaussian_filter
-
+    over a ramp; and the flaw-free images."""
     rng = np.random.default_rng(seed)
     yy, xx = np.mgrid[:572, :768].astype(np.float64)
     ids = np.arange(len(views))
@@ -123,8 +122,10 @@ def _dome_scene(views: ViewSet, centre: np.ndarray, radius_mm: float, tilt_per_m
 def test_a_flaw_larger_than_the_radius_asked_for_is_measured_whole():
     """A 7 mm pore whose contrast the thickness tilts: its missing metal's centroid lies
     ``tilt R^2 / 5`` along X from its centre (a ball's chord weights x^2 by R^2 / 5). Asked
-    for a template of 8 px, a third of its image's radius, the appearance finds its image's
-    extent and fits it whole: the same point as asked for 24 px, on the centroid."""
+    for a template of 8 px, where its image reaches 13-14 px (3.8-4.0 px/mm), the appearance
+    measures that extent and fits the flaw whole: the same point as asked for 24 px, on the
+    centroid. Measured: 0.08 and 0.10 mm off; with the radius as asked (8 and 12 px) it
+    landed 0.6-1.9 mm off, the background fitted on the flaw's own edge."""
     views = _views(12)
     ids = np.arange(len(views))
     radius_mm, tilt = 3.5, 0.2

@@ -9,6 +9,7 @@ from scipy.ndimage import gaussian_filter
 
 from epiray import HyperbolicModel
 from epiray.inspection.appearance import appearance_point
+from epiray.inspection.flaws import _Group, _without_neighbours
 from epiray.inspection.multiview_fit import fit_blob_point
 from epiray.inspection.views import ViewSet
 from inspection_synth import synthetic_poses
@@ -95,28 +96,28 @@ def test_a_dark_blob_registers_in_no_view():
                             12.0) is None
 
 
-def _dome_scene(views: ViewSet, centre: np.ndarray, radius_mm: float, tilt_per_mm: float,
-                amplitude: float, noise: float, seed: int):
-    """Log images of a void's dome (a ball's chord profile, radius ``radius_mm``) lying in
-    the casting's X-Y plane through ``centre``, its contrast tilted along casting X by
-    ``tilt_per_mm`` (as the metal's thickness around a pore tilts it), blurred by 1.5 px,
-    over a ramp; and the flaw-free images."""
+def _dome_scene(views: ViewSet, domes, noise: float, seed: int):
+    """Log images of voids' domes (a ball's chord profile) lying in the casting's X-Y plane
+    through their centres, ``domes`` [(centre, radius_mm, tilt_per_mm, amplitude)], each
+    one's contrast tilted along casting X by ``tilt_per_mm`` (as the metal's thickness around
+    a pore tilts it), blurred by 1.5 px, over a ramp; and the flaw-free images."""
     rng = np.random.default_rng(seed)
     yy, xx = np.mgrid[:572, :768].astype(np.float64)
     ids = np.arange(len(views))
-    x, jac = views.project_with_jacobian(centre, ids)
-    inverse = np.linalg.inv(jac.reshape(len(ids), 2, 3)[:, :, :2])  # mm per px, X-Y plane
-    images, references = [], []
-    for k in ids:
-        du, dv = xx - x[k, 0], yy - x[k, 1]
-        gx = inverse[k, 0, 0] * du + inverse[k, 0, 1] * dv
-        gy = inverse[k, 1, 0] * du + inverse[k, 1, 1] * dv
-        chord = np.sqrt(np.clip(1.0 - (gx ** 2 + gy ** 2) / radius_mm ** 2, 0.0, None))
-        flaw = gaussian_filter(amplitude * chord * (1.0 + tilt_per_mm * gx), 1.5)
-        background = 225.0 + 0.1 * xx + 0.05 * yy
-        images.append(background + flaw + rng.normal(0.0, noise, xx.shape))
-        references.append(background)
-    return images, references
+    background = 225.0 + 0.1 * xx + 0.05 * yy
+    flaws = [np.zeros_like(xx) for _ in ids]
+    for centre, radius_mm, tilt_per_mm, amplitude in domes:
+        x, jac = views.project_with_jacobian(np.asarray(centre, dtype=np.float64), ids)
+        inverse = np.linalg.inv(jac.reshape(len(ids), 2, 3)[:, :, :2])  # mm per px, X-Y
+        for k in ids:
+            du, dv = xx - x[k, 0], yy - x[k, 1]
+            gx = inverse[k, 0, 0] * du + inverse[k, 0, 1] * dv
+            gy = inverse[k, 1, 0] * du + inverse[k, 1, 1] * dv
+            chord = np.sqrt(np.clip(1.0 - (gx ** 2 + gy ** 2) / radius_mm ** 2, 0.0, None))
+            flaws[k] += amplitude * chord * (1.0 + tilt_per_mm * gx)
+    images = [background + gaussian_filter(flaw, 1.5) + rng.normal(0.0, noise, xx.shape)
+              for flaw in flaws]
+    return images, [background] * len(ids)
 
 
 def test_a_flaw_larger_than_the_radius_asked_for_is_measured_whole():
@@ -131,8 +132,58 @@ def test_a_flaw_larger_than_the_radius_asked_for_is_measured_whole():
     radius_mm, tilt = 3.5, 0.2
     centroid = TRUTH + [tilt * radius_mm ** 2 / 5.0, 0.0, 0.0]  # 0.49 mm from the centre
     for seed in range(2):
-        images, references = _dome_scene(views, TRUTH, radius_mm, tilt, 8.0, 0.5, seed)
+        images, references = _dome_scene(views, [(TRUTH, radius_mm, tilt, 8.0)], 0.5, seed)
         small = appearance_point(views, images, references, ids, TRUTH, 8.0)
         large = appearance_point(views, images, references, ids, TRUTH, 24.0)
         assert np.linalg.norm(small.position - centroid) < 0.15
         assert np.linalg.norm(small.position - large.position) < 0.12
+
+
+def test_a_neighbouring_flaw_is_masked_out_of_the_windows():
+    """A 4 mm pore with a brighter 5 mm one beside it, 17-23 px away in the views: within
+    the windows, where the template and its background take part of the neighbour for the
+    flaw's own. With the neighbour's image masked out (a disc of its half-contrast radius,
+    about 8 px, and the margin), the flaw is placed on its point. Measured: 0.07 mm off
+    masked, 7.4 and 0.7 mm without."""
+    views = _views(12)
+    ids = np.arange(len(views))
+    start = TRUTH + [0.3, -0.3, 2.0]
+    for offset in ([5.0, 0.0, 8.0], [0.0, 5.0, -8.0]):
+        neighbour = TRUTH + offset
+        images, references = _dome_scene(views, [(TRUTH, 2.0, 0.0, 6.0),
+                                                 (neighbour, 2.5, 0.0, 10.0)], 0.5, 0)
+        own = _Group([], ids, views.project(start[None], ids)[:, 0], np.zeros((12, 4)),
+                     np.full(12, 6.0), start, np.zeros(12))
+        other = _Group([], ids, views.project(neighbour[None], ids)[:, 0], np.zeros((12, 4)),
+                       np.full(12, 8.0), neighbour, np.zeros(12))
+        masks = _without_neighbours(None, (572, 768), views, own, [other])
+        masked = appearance_point(views, images, references, ids, start, 10.0, masks=masks)
+        plain = appearance_point(views, images, references, ids, start, 10.0)
+        assert np.linalg.norm(masked.position - TRUTH) < 0.15
+        assert np.linalg.norm(plain.position - TRUTH) > 0.5
+
+
+def test_only_other_flaws_in_shared_views_and_off_the_flaw_s_centre_are_masked():
+    views = _views(6)
+    shape = (572, 768)
+    masks = [np.ones(shape, bool) for _ in range(6)]
+    own_views = np.array([0, 1, 2, 3])
+    own = _Group([], own_views, views.project(TRUTH[None], own_views)[:, 0],
+                 np.zeros((4, 4)), np.full(4, 5.0), TRUTH, np.zeros(4))
+    beside = np.array([2, 3, 4, 5])  # shares views 2 and 3
+    centres = views.project(TRUTH[None], beside)[:, 0] + [[30.0, 0.0], [30.0, 0.0],
+                                                          [30.0, 0.0], [30.0, 0.0]]
+    other = _Group([], beside, centres, np.zeros((4, 4)), np.full(4, 6.0), TRUTH,
+                   np.zeros(4))
+    same = _Group([], own_views, own.pixels + [2.0, 1.0], np.zeros((4, 4)), np.full(4, 6.0),
+                  TRUTH, np.zeros(4))  # its centre within the margin: the same image
+    assert _without_neighbours(masks, shape, views, own, [same]) is masks
+    out = _without_neighbours(masks, shape, views, own, [other, same])
+    for k in (0, 1, 4, 5):
+        assert out[k] is masks[k]
+    yy, xx = np.mgrid[:shape[0], :shape[1]]
+    for k, (cx, cy) in zip((2, 3), centres[:2], strict=True):
+        # a disc of the radius plus the margin, 10 px, and nothing else
+        expected = (xx - cx) ** 2 + (yy - cy) ** 2 > 10.0 ** 2
+        assert (out[k] == expected).all()
+    assert all(m.all() for m in masks)  # the masks given are not written to

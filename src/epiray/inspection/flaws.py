@@ -21,6 +21,9 @@ from .verification import joint_refit
 from .views import ViewSet
 
 APPEARANCE_MARGIN_PX = 4.0  # background beyond a flaw's box, for its appearance's template
+# Another flaw's image reaches this far beyond its half-contrast radius, px: masked out of a
+# flaw's appearance windows, unless its centre is this close to the flaw's own (the same image).
+NEIGHBOUR_MARGIN_PX = 4.0
 
 
 @dataclass
@@ -160,8 +163,9 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
     evidence) and then, with ``mean_references`` and ``params.joint_point``, fitted to the
     windows of all its views at once, as its members' were. With ``mean_references`` and
     ``params.appearance_point`` every flaw's point is then registered on its own appearance
-    (:mod:`epiray.inspection.appearance`), and its size measured on the images as read
-    against them; without references it has no size.
+    (:mod:`epiray.inspection.appearance`), with the other flaws' images masked out of its
+    windows, and its size measured on the images as read against them; without references
+    it has no size.
 
     Parameters
     ----------
@@ -199,49 +203,38 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
     fit_appearance = (mean_references is not None and log_images is not None
                       and params.appearance_point)
     raw = [images[f] for f in order]
+    # Every flaw's views and point first: its appearance is fitted with the others' images
+    # masked out of its windows.
+    groups = [_merge_group([accepted[i] for i in group], viewset, raw, shape, mean_references,
+                           params, fit_joint)
+              for group in merge_tracks(accepted, params.merge_px)]
     flaws = []
-    for group in merge_tracks(accepted, params.merge_px):
-        members = [accepted[i] for i in group]
-        views = np.unique(np.concatenate([t.views for t in members]))
-        pixels, boxes, radii = [], [], []
-        for k in views:
-            hits = [(t.pixels[t.views == k][0], t.evidence[t.views == k][0]) for t in members
-                    if k in t.views]
-            points = np.array([h[0] for h in hits])
-            w = np.array([h[1] for h in hits])
-            pixels.append((points * w[:, None]).sum(axis=0) / w.sum())
-            radius = region_features(images[order[k]], points)["radius_px"]
-            radii.append(radius.max())
-            b = boxes_around(points, radius, shape)
-            boxes.append([b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max()])
-        pixels = np.array(pixels)
-        position, residuals = members[0].position, members[0].residuals
-        if len(members) > 1:  # one point for the merged flaw, from the per-view centres
-            start, _ = viewset.triangulate(views, pixels)
-            position, residuals = viewset.robust_refine(views, pixels, start, params.robust_px)
-            if fit_joint:
-                position, residuals = joint_refit(viewset, raw, mean_references, views,
-                                                  pixels, position, residuals, params)
+    for index, group in enumerate(groups):
+        members, views, pixels, boxes = group.members, group.views, group.pixels, group.boxes
+        position, residuals = group.position, group.residuals
         if fit_appearance:
             # the flaw's image with a margin for the background around it
-            radius = float(np.median(np.ptp(np.array(boxes).reshape(-1, 2, 2), axis=1).max(
+            radius = float(np.median(np.ptp(boxes.reshape(-1, 2, 2), axis=1).max(
                 axis=1))) / 2.0 + APPEARANCE_MARGIN_PX
+            own_masks = _without_neighbours(masks, shape, viewset, group,
+                                            groups[:index] + groups[index + 1:])
             fit = appearance_point(viewset, log_images, mean_references, views, position,
-                                   radius, masks=masks, robust_px=params.robust_px)
+                                   radius, masks=own_masks, robust_px=params.robust_px)
             if (fit is not None and fit.moved_px <= params.joint_max_move_px
                     and np.linalg.norm(fit.position - position) <= params.appearance_max_move_mm):
                 position = fit.position
+                pixels = pixels.copy()
                 pixels[np.searchsorted(views, fit.views)] = fit.pixels
                 residuals = np.linalg.norm(viewset.project(position[None], views)[:, 0]
                                            - pixels, axis=1)
         rms = float(np.sqrt(np.nanmean(residuals ** 2)))
-        flaw = Flaw(0, position, [order[k] for k in views], pixels,
-                    np.array(boxes).reshape(-1, 4), rms, max(t.score for t in members),
-                    viewset.position_sigma(views, position, residuals))
+        flaw = Flaw(0, position, [order[k] for k in views], pixels, boxes, rms,
+                    max(t.score for t in members), viewset.position_sigma(views, position,
+                                                                          residuals))
         # The width's first guess: the members' scale, or a Gaussian of the detections'
         # half-contrast radius (1.18 widths), whichever is larger.
         start = max(float(np.median([t.features.get("scale", params.fit_sigma_px)
-                                     for t in members])), float(np.median(radii)) / 1.18)
+                                     for t in members])), float(np.median(group.radii)) / 1.18)
         flaw.size_mm, flaw.size_spread_mm = flaw_diameter(
             viewset, raw, mean_references, views, pixels, position, start,
             params.system_blur_px)
@@ -264,6 +257,88 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
     flaw_of = {f: np.array(owner[f], dtype=int) for f in order}
     guessed = {f: np.array(predicted[f], dtype=bool) for f in order}
     return flaws, detections, flaw_of, guessed
+
+
+@dataclass
+class _Group:
+    """Accepted tracks merged into one flaw, before its appearance: the views (V,) it is
+    detected in, its centre (V, 2) px, box (V, 4) and half-contrast radius (V,) px in each,
+    its point (3,) mm and the point's residuals (V,) px."""
+
+    members: list
+    views: np.ndarray
+    pixels: np.ndarray
+    boxes: np.ndarray
+    radii: np.ndarray
+    position: np.ndarray
+    residuals: np.ndarray
+
+
+def _merge_group(members: list[Track], viewset: ViewSet, raw: Sequence[np.ndarray],
+                 shape: tuple[int, int], mean_references: Sequence[np.ndarray | None] | None,
+                 params: InspectionParameters, fit_joint: bool) -> _Group:
+    """One flaw's views, boxes and point from its merged tracks (the strongest first), in
+    the images as read ``raw`` (one per view)."""
+    views = np.unique(np.concatenate([t.views for t in members]))
+    pixels, boxes, radii = [], [], []
+    for k in views:
+        hits = [(t.pixels[t.views == k][0], t.evidence[t.views == k][0]) for t in members
+                if k in t.views]
+        points = np.array([h[0] for h in hits])
+        w = np.array([h[1] for h in hits])
+        pixels.append((points * w[:, None]).sum(axis=0) / w.sum())
+        radius = region_features(raw[k], points)["radius_px"]
+        radii.append(radius.max())
+        b = boxes_around(points, radius, shape)
+        boxes.append([b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max()])
+    pixels = np.array(pixels)
+    position, residuals = members[0].position, members[0].residuals
+    if len(members) > 1:  # one point for the merged flaw, from the per-view centres
+        start, _ = viewset.triangulate(views, pixels)
+        position, residuals = viewset.robust_refine(views, pixels, start, params.robust_px)
+        if fit_joint:
+            position, residuals = joint_refit(viewset, raw, mean_references, views,
+                                              pixels, position, residuals, params)
+    return _Group(members, views, pixels, np.array(boxes, dtype=np.float64).reshape(-1, 4),
+                  np.array(radii, dtype=np.float64), position, residuals)
+
+
+def _without_neighbours(masks: Sequence[np.ndarray] | None, shape: tuple[int, int],
+                        viewset: ViewSet, group: _Group, others: Sequence[_Group]
+                        ) -> list[np.ndarray] | None:
+    """The casting masks of the views, with the images of the other flaws ``others`` (discs
+    of their half-contrast radius plus ``NEIGHBOUR_MARGIN_PX`` around their centres) taken
+    out of the views ``group`` is seen in; ``masks`` itself where no other flaw is there.
+
+    A neighbour 5-7 mm across the beam lies in a flaw's windows, and its template and
+    background then take part of it for the flaw's.
+    """
+    own = viewset.project(np.asarray(group.position)[None], group.views)[:, 0]
+    discs: dict[int, list] = {}
+    for other in others:
+        shared, at_own, at_other = np.intersect1d(group.views, other.views,
+                                                  return_indices=True)
+        if shared.size == 0:
+            continue
+        centres = other.pixels[at_other]
+        near = np.hypot(*(centres - own[at_own]).T) >= NEIGHBOUR_MARGIN_PX
+        for k, c, r in zip(shared[near], centres[near], other.radii[at_other][near],
+                           strict=True):
+            discs.setdefault(int(k), []).append((c, r + NEIGHBOUR_MARGIN_PX))
+    if not discs:
+        return masks
+    out = list(masks) if masks is not None else [np.ones(shape, bool)] * len(viewset)
+    for k, view_discs in discs.items():
+        mask = out[k].copy()
+        for (cx, cy), r in view_discs:
+            y0, y1 = max(int(cy - r) - 1, 0), min(int(cy + r) + 2, shape[0])
+            x0, x1 = max(int(cx - r) - 1, 0), min(int(cx + r) + 2, shape[1])
+            if y0 >= y1 or x0 >= x1:
+                continue
+            yy, xx = np.ogrid[y0:y1, x0:x1]
+            mask[y0:y1, x0:x1] &= (xx - cx) ** 2 + (yy - cy) ** 2 > r * r
+        out[k] = mask
+    return out
 
 
 def _predict_gaps(viewset: ViewSet, evidence: Sequence[FrameEvidence], order: Sequence[int],

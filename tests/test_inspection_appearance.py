@@ -187,3 +187,28 @@ def test_only_other_flaws_in_shared_views_and_off_the_flaw_s_centre_are_masked()
         expected = (xx - cx) ** 2 + (yy - cy) ** 2 > 10.0 ** 2
         assert (out[k] == expected).all()
     assert all(m.all() for m in masks)  # the masks given are not written to
+
+
+def test_a_flaw_beside_the_casting_s_edge_is_fitted_on_the_views_that_show_its_disc():
+    """A pore 5 px inside the casting's edge in the images, as sim1 #3 lies: its windows
+    are a third outside the casting (air, no reference), while its image is within it.
+    Judged by the window's share (70 %), every view was refused and there was no fit (with
+    the edge 6 px away, one view of ten); judged by the flaw's disc and the ring, every view
+    is kept. Measured: 0.05 and 0.07 mm off."""
+    views = _views()
+    ids = np.arange(len(views))
+    xx = np.arange(768)[None, :]
+    centre = views.project(TRUTH[None])[:, 0]
+    for seed in range(2):
+        images, references = _scene(views, [(TRUTH, 6.0)], 2.0, 0.5, seed)
+        masks = []
+        for k in ids:
+            edge = int(round(centre[k, 0])) - 5
+            images[k][:, :edge] = 264.0  # no metal beyond the edge
+            references[k] = references[k].copy()
+            references[k][:, :edge] = np.nan
+            masks.append(np.broadcast_to(xx >= edge, images[k].shape))
+        fit = appearance_point(views, images, references, ids, START, 12.0, masks=masks)
+        assert fit is not None
+        assert fit.views.tolist() == ids.tolist()
+        assert np.linalg.norm(fit.position - TRUTH) < 0.25

@@ -51,6 +51,7 @@ MAX_SHIFT_PX = 4.0  # a view registered further from the point's projection is r
 ITERATIONS = 8  # Gauss-Newton steps of each view's registration
 EXTENT_FRACTION = 0.1  # a flaw's image ends where its radial profile falls under this of its peak
 EXTENT_REACH = 3.0  # its end is looked for out to this many times the radius asked for
+MIN_RING_COVERED = 0.35  # share of the template's ring a view must know, for its background
 
 
 @dataclass
@@ -105,10 +106,10 @@ def _window(image: np.ndarray, gx: int, gy: int, half: int, fill: float) -> np.n
 
 def _stack(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray | None],
            masks: Sequence[np.ndarray] | None, view_ids: np.ndarray, projected: np.ndarray,
-           half: int, min_covered: float = MIN_COVERED) -> _Stack | None:
+           half: int) -> _Stack | None:
     """The windows of side ``2 half + 1`` around the point's projections ``projected``
     (V, 2) in the views ``view_ids``, in those that have a reference (and, with ``masks``, the
-    casting) over at least ``min_covered`` of theirs."""
+    casting) anywhere in theirs (what a view must know is :func:`_template`'s to judge)."""
     ys, refs, known, corners, kept = [], [], [], [], []
     for position, (k, x) in enumerate(zip(view_ids, projected, strict=True)):
         if references[k] is None:
@@ -118,7 +119,7 @@ def _stack(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray | N
         covered = np.isfinite(ref)
         if masks is not None:
             covered &= _window(masks[k], gx, gy, half, 0.0) > 0
-        if covered.mean() < min_covered or not covered.any():
+        if not covered.any():
             continue
         ref = np.where(covered, ref, np.nanmean(ref[covered]))
         # what the reference leaves: the flaw, and the background it misses
@@ -147,7 +148,8 @@ def _template(st: _Stack, x: np.ndarray, j2: np.ndarray,
               ) -> tuple[np.ndarray, np.ndarray]:
     """Each view's background-free patch on the grid of offsets ``grid`` (X, Y; (S,) each,
     mm) around its projection ``x`` (V, 2) through ``j2`` (V, 2, 2) px/mm: (V, S), NaN where
-    unknown; and which views cover enough of it (V,)."""
+    unknown; and which views are usable (V,): they know ``MIN_COVERED`` of the flaw's disc
+    (within ``RING`` of ``radius_mm``) and ``MIN_RING_COVERED`` of the ring beyond it."""
     gx, gy = grid
     u = x[:, 0, None] + j2[:, 0, 0, None] * gx + j2[:, 0, 1, None] * gy
     v = x[:, 1, None] + j2[:, 1, 0, None] * gx + j2[:, 1, 1, None] * gy
@@ -158,11 +160,16 @@ def _template(st: _Stack, x: np.ndarray, j2: np.ndarray,
     columns = [np.ones_like(u), np.broadcast_to(gx, u.shape), np.broadcast_to(gy, u.shape),
                _sample(st.ref_x, rows, cols, 0.0), _sample(st.ref_y, rows, cols, 0.0)]
     basis = np.stack(columns, axis=2)
-    ring = (np.hypot(gx, gy) > RING * radius_mm)[None] & known
+    outer = np.hypot(gx, gy) > RING * radius_mm
+    ring = outer[None] & known
     weight = ring.astype(np.float64)
     beta, _ = _solve(basis * weight[..., None], y * weight)
     patches = np.where(known, y - (basis @ beta[..., None])[..., 0], np.nan)
-    usable = (known.mean(axis=1) >= MIN_COVERED) & (ring.sum(axis=1) > 2 * basis.shape[2])
+    # The flaw's disc must be known, and enough of the ring for its background. Not the
+    # window as a whole: beside the casting's edge a window is half outside it, where no
+    # flaw's image can lie.
+    usable = (((known & ~outer).sum(axis=1) >= MIN_COVERED * (~outer).sum())
+              & (ring.sum(axis=1) >= MIN_RING_COVERED * outer.sum()))
     return patches, usable
 
 
@@ -230,7 +237,7 @@ def _extent_px(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray
     quarters where it does not. 0 where there is no central excess or fewer than
     ``MIN_VIEWS`` views have a reference there."""
     half = int(np.ceil(reach_px))
-    st = _stack(log_images, references, masks, view_ids, projected, half, min_covered=0.0)
+    st = _stack(log_images, references, masks, view_ids, projected, half)
     if st is None:
         return 0.0
     count, side = st.y.shape[:2]

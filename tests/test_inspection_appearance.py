@@ -8,7 +8,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 
 from epiray import HyperbolicModel
-from epiray.inspection.appearance import appearance_point
+from epiray.inspection.appearance import _extent_px, appearance_point
 from epiray.inspection.flaws import _Group, _without_neighbours
 from epiray.inspection.multiview_fit import fit_blob_point
 from epiray.inspection.views import ViewSet
@@ -137,6 +137,24 @@ def test_a_flaw_larger_than_the_radius_asked_for_is_measured_whole():
         large = appearance_point(views, images, references, ids, TRUTH, 24.0)
         assert np.linalg.norm(small.position - centroid) < 0.15
         assert np.linalg.norm(small.position - large.position) < 0.12
+
+
+def test_a_flaw_s_extent_is_read_against_the_background_just_outside_it():
+    """A 2.6 mm pore, its image 6 px in radius (blurred), with references whose error drifts
+    by 0.4 grey levels from 12 to 22 px off it (a seventh of its contrast), as the copies'
+    mean does near the image's top edge (sim22 #3). Its extent is measured the same with and
+    without the drift: 6 px. Read against the profile's outer quarter, it came out at
+    14-15 px, and the template was widened to fit the drift as the flaw's."""
+    views = _views(12)
+    ids = np.arange(len(views))
+    centre = views.project(TRUTH[None], ids)[:, 0]
+    yy, xx = np.mgrid[:572, :768].astype(np.float64)
+    for seed in range(3):
+        images, references = _dome_scene(views, [(TRUTH, 1.3, 0.0, 3.0)], 0.5, seed)
+        drifted = [reference + 0.4 * np.clip((np.hypot(xx - x, yy - y) - 12.0) / 10.0, 0.0, 1.0)
+                   for reference, (x, y) in zip(references, centre, strict=True)]
+        assert _extent_px(images, references, None, ids, centre, 33.0) == 6.0
+        assert _extent_px(images, drifted, None, ids, centre, 33.0) == 6.0
 
 
 def test_a_neighbouring_flaw_is_masked_out_of_the_windows():

@@ -30,7 +30,8 @@ the flaw's whole image, or the background fitted on its ring takes the flaw's ed
 background: a flaw's boxes (whose radius the detections' features measure within 12 px) are
 smaller than the image of a large pore. So the radius asked for is widened, where the flaw
 reaches further, to the flaw's own extent: where the median radial profile of its views'
-differences to their references falls under a tenth of its peak.
+differences to their references falls under a tenth of its peak above the background just
+outside the flaw.
 """
 
 from __future__ import annotations
@@ -233,9 +234,11 @@ def _extent_px(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray
     """How far a flaw's image reaches from the point's projections ``projected`` (V, 2),
     px: the radius where the median over the views of the radial profile of the log image
     minus the reference first falls under ``EXTENT_FRACTION`` of its central excess over the
-    background (the profile's median beyond three quarters of ``reach_px``), or those three
-    quarters where it does not. 0 where there is no central excess or fewer than
-    ``MIN_VIEWS`` views have a reference there."""
+    background, or three quarters of ``reach_px`` where it does not. The background is the
+    profile's median from two to three times the radius it falls to half its excess at
+    (over the profile's median beyond those three quarters), or that outer median where
+    this ring is not known. 0 where there is no central excess or fewer than ``MIN_VIEWS``
+    views have a reference there."""
     half = int(np.ceil(reach_px))
     st = _stack(log_images, references, masks, view_ids, projected, half)
     if st is None:
@@ -257,8 +260,20 @@ def _extent_px(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray
         warnings.simplefilter("ignore", RuntimeWarning)
         profile = np.nanmedian(profiles, axis=0)
         outer = int(0.75 * half)
+        centre = np.nanmax(profile[:4])
         background = np.nanmedian(profile[outer:])
-        peak = np.nanmax(profile[:4]) - background
+        if not centre > background:
+            return 0.0
+        # What the references leave drifts over a window three times the flaw's, so the
+        # background is read just outside the flaw, where its image has surely ended: at two
+        # to three times the radius its profile falls to half its peak (a pore's image, with
+        # its blur, ends at about 1.2 times that radius).
+        half_peak = np.flatnonzero(profile[:outer] - background < 0.5 * (centre - background))
+        if half_peak.size:
+            near = profile[min(2 * half_peak[0], outer):3 * half_peak[0] + 1]
+            if near.size >= 2 and np.isfinite(near).any():
+                background = np.nanmedian(near)
+    peak = centre - background
     if not peak > 0:
         return 0.0
     below = np.flatnonzero(profile[:outer] - background < EXTENT_FRACTION * peak)

@@ -422,6 +422,9 @@ def _pod_text(sizes, hits) -> str:
         return f"no curve ({error})"
     bound = (f"a90/95 {fit.a90_95:.2f} mm" if np.isfinite(fit.a90_95) else
              "a90/95 not reached (the 95 % bound stays under 0.9)")
+    smallest = float(np.min(sizes))
+    if fit.a90 < smallest:  # a nearly flat curve above 0.9: its crossing is extrapolated
+        return f"a90 under the smallest flaw ({smallest:.2f} mm), {bound}"
     return f"a90 {fit.a90:.2f} mm, {bound}"
 
 

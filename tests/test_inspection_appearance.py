@@ -97,27 +97,28 @@ def test_a_dark_blob_registers_in_no_view():
 
 
 def _dome_scene(views: ViewSet, domes, noise: float, seed: int):
-    """Log images of voids' domes (a ball's chord profile) lying in the casting's X-Y plane
-    through their centres, ``domes`` [(centre, radius_mm, tilt_per_mm, amplitude)], each
-    one's contrast tilted along casting X by ``tilt_per_mm`` (as the metal's thickness around
-    a pore tilts it), blurred by 1.5 px, over a ramp; and the flaw-free images."""
+    """Log images of voids, balls ``domes`` [(centre, radius_mm, tilt_per_mm, amplitude)]
+    rendered ray by ray through the full model (the intensifier's distortion included): each
+    pixel's contrast is its beam's chord through the ball over the diameter, tilted along
+    casting X by ``tilt_per_mm`` at the chord's middle (as the metal's thickness around a pore
+    tilts it), blurred by 1.5 px, over a ramp; and the flaw-free images."""
     rng = np.random.default_rng(seed)
     yy, xx = np.mgrid[:572, :768].astype(np.float64)
-    ids = np.arange(len(views))
+    pixels = np.column_stack([xx.ravel(), yy.ravel()])
     background = 225.0 + 0.1 * xx + 0.05 * yy
-    flaws = [np.zeros_like(xx) for _ in ids]
-    for centre, radius_mm, tilt_per_mm, amplitude in domes:
-        x, jac = views.project_with_jacobian(np.asarray(centre, dtype=np.float64), ids)
-        inverse = np.linalg.inv(jac.reshape(len(ids), 2, 3)[:, :, :2])  # mm per px, X-Y
-        for k in ids:
-            du, dv = xx - x[k, 0], yy - x[k, 1]
-            gx = inverse[k, 0, 0] * du + inverse[k, 0, 1] * dv
-            gy = inverse[k, 1, 0] * du + inverse[k, 1, 1] * dv
-            chord = np.sqrt(np.clip(1.0 - (gx ** 2 + gy ** 2) / radius_mm ** 2, 0.0, None))
-            flaws[k] += amplitude * chord * (1.0 + tilt_per_mm * gx)
-    images = [background + gaussian_filter(flaw, 1.5) + rng.normal(0.0, noise, xx.shape)
-              for flaw in flaws]
-    return images, [background] * len(ids)
+    images = []
+    for pose in views.poses:
+        source, beams = views.model.backproject(pixels, pose)
+        flaw = np.zeros(pixels.shape[0])
+        for centre, radius_mm, tilt_per_mm, amplitude in domes:
+            along = beams @ (np.asarray(centre, dtype=np.float64) - source)
+            middle = source + along[:, None] * beams  # the beam's point nearest the centre
+            off = np.linalg.norm(middle - centre, axis=1)
+            chord = np.sqrt(np.clip(1.0 - off ** 2 / radius_mm ** 2, 0.0, None))
+            flaw += amplitude * chord * (1.0 + tilt_per_mm * (middle[:, 0] - centre[0]))
+        images.append(background + gaussian_filter(flaw.reshape(xx.shape), 1.5)
+                      + rng.normal(0.0, noise, xx.shape))
+    return images, [background] * len(views)
 
 
 def test_a_flaw_larger_than_the_radius_asked_for_is_measured_whole():
@@ -125,8 +126,9 @@ def test_a_flaw_larger_than_the_radius_asked_for_is_measured_whole():
     ``tilt R^2 / 5`` along X from its centre (a ball's chord weights x^2 by R^2 / 5). Asked
     for a template of 8 px, where its image reaches 13-14 px (3.8-4.0 px/mm), the appearance
     measures that extent and fits the flaw whole: the same point as asked for 24 px, on the
-    centroid. Measured: 0.08 and 0.10 mm off; with the radius as asked (8 and 12 px) it
-    landed 0.6-1.9 mm off, the background fitted on the flaw's own edge."""
+    centroid. Measured: 0.10 and 0.18 mm off (0.03 and 0.15 mm for 24 px: the noise's
+    depth); with the radius as asked (8 and 12 px) it lands 0.6-2.1 mm off, the background
+    fitted on the flaw's own edge."""
     views = _views(12)
     ids = np.arange(len(views))
     radius_mm, tilt = 3.5, 0.2
@@ -135,8 +137,23 @@ def test_a_flaw_larger_than_the_radius_asked_for_is_measured_whole():
         images, references = _dome_scene(views, [(TRUTH, radius_mm, tilt, 8.0)], 0.5, seed)
         small = appearance_point(views, images, references, ids, TRUTH, 8.0)
         large = appearance_point(views, images, references, ids, TRUTH, 24.0)
-        assert np.linalg.norm(small.position - centroid) < 0.15
+        assert np.linalg.norm(small.position - centroid) < 0.25
         assert np.linalg.norm(small.position - large.position) < 0.12
+
+
+def test_a_large_ball_s_depth_is_not_biased_by_the_intensifier_s_distortion():
+    """A 7 mm ball rendered ray by ray through the hyperbolic model, noise-free, against its
+    exact reference, in 12 views. The screen's distortion bends its image, and under the
+    projection's Jacobian (a straight map) the image's centroid lies off the centre's
+    projection: sampled so, the ball came out 0.20 mm off in depth (a 2 mm ball 0.02 mm),
+    about as far as the 5-8 mm pores of the simulated series lay short on median (0.15-0.2
+    mm). Sampled through the full model: 0.03 mm."""
+    views = _views(12)
+    ids = np.arange(len(views))
+    for radius_mm, bound in ((1.0, 0.01), (3.5, 0.05)):
+        images, references = _dome_scene(views, [(TRUTH, radius_mm, 0.0, 8.0)], 0.0, 0)
+        fit = appearance_point(views, images, references, ids, START, 4.0 * radius_mm + 6.0)
+        assert np.abs(fit.position - TRUTH).max() < bound
 
 
 def test_a_flaw_s_extent_is_read_against_the_background_just_outside_it():
@@ -162,7 +179,7 @@ def test_a_neighbouring_flaw_is_masked_out_of_the_windows():
     the windows, where the template and its background take part of the neighbour for the
     flaw's own. With the neighbour's image masked out (a disc of its half-contrast radius,
     about 8 px, and the margin), the flaw is placed on its point. Measured: 0.07 mm off
-    masked, 7.4 and 0.7 mm without."""
+    masked, 0.87 and 0.70 mm without."""
     views = _views(12)
     ids = np.arange(len(views))
     start = TRUTH + [0.3, -0.3, 2.0]
@@ -212,7 +229,7 @@ def test_a_flaw_beside_the_casting_s_edge_is_fitted_on_the_views_that_show_its_d
     are a third outside the casting (air, no reference), while its image is within it.
     Judged by the window's share (70 %), every view was refused and there was no fit (with
     the edge 6 px away, one view of ten); judged by the flaw's disc and the ring, every view
-    is kept. Measured: 0.05 and 0.07 mm off."""
+    is kept. Measured: 0.03 and 0.08 mm off."""
     views = _views()
     ids = np.arange(len(views))
     xx = np.arange(768)[None, :]

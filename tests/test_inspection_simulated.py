@@ -153,23 +153,24 @@ def test_simulated_half_turn_meets_the_targets(wheel_36):
     scores = evaluate_flaws(found, truth)
     boxes = evaluate_boxes(result.detections, {f: series.ground_truth(f) for f in series.frames})
     # Measured (seed 0): 6 of 6 flaws, none false; boxes R 0.975, P 0.987; 3-D error mean
-    # 0.51 mm, 5 of 6 within 1 mm, max 1.20 mm. With the centres of the difference images
+    # 0.47 mm, 5 of 6 within 1 mm, max 1.12 mm. With the centres of the difference images
     # alone (reference_centres off) the mean was 1.0 mm and the max 2.7 mm: a flaw over a
     # seam along an edge lost its part there. The max is the 7.9 mm pore on the rim, seen
     # over 65 degrees: triangulated per-view centres put it 1.03 mm off, the joint point (a
     # Gaussian of 6 px on its peaked profile) 1.61 mm, its appearance (the last step) 2.36
     # mm with a template of the 10 px its boxes give, 1.20 mm with one of the 16 px its
-    # image reaches (docs/inspection.md, sections 3 and 10). The appearance also brings a
-    # pore from 0.32 to 0.15 mm and takes the shrinkage cluster from 0.38 to 0.72 mm.
+    # image reaches, 1.12 mm (mostly along X) with the grid projected through the full model
+    # (docs/inspection.md, sections 3 and 10). The appearance also brings a pore from 0.32
+    # to 0.12 mm and takes the shrinkage cluster from 0.38 to 0.67 mm.
     assert scores.found == 6 and scores.flaws == scores.correct
     assert boxes.recall >= 0.95 and boxes.precision >= 0.95
     assert sum(e <= 1.0 for e in scores.errors_mm) >= 5 and max(scores.errors_mm) < 1.5
     # Each flaw reports its uncertainty: depth (Z) is the weak direction, by a few tenths of
     # a millimetre to a millimetre, and it describes the depth error except for a bias.
-    # Measured (seed 0): sigma_z 0.15-1.10 mm, every |error_z| under 1.2 sigma_z but the rim
-    # pore's, 1.7 sigma_z (4.3 with the smaller template): its registered centres agree
-    # with each other, and the bias they share along the rim is what the residuals cannot
-    # show.
+    # Measured (seed 0): sigma_z 0.15-1.11 mm, every |error_z| under 1.2 sigma_z (the rim
+    # pore's 1.7 sigma_z with the grid through the Jacobian, 4.3 with the smaller template:
+    # its registered centres agree with each other, and a bias they share is what the
+    # residuals cannot show).
     sigma_z = np.array([f.position_sigma_mm[2] for f in result.flaws])
     assert np.all(sigma_z > 0) and np.all(sigma_z < 3.0)
     nearest = np.linalg.norm(found[:, None] - truth[None], axis=2).argmin(axis=0)
@@ -179,8 +180,8 @@ def test_simulated_half_turn_meets_the_targets(wheel_36):
 
 def test_simulated_half_turn_measures_the_pores_sizes(wheel_36):
     # Each flaw's equivalent diameter (epiray.inspection.sizing) against the mean of its
-    # true extents. Measured (seed 0): the five pores +9.6, +2.3, -12.6 (the 7.4 mm one),
-    # +6.0 and -0.4 %; the shrinkage cluster 2.0 mm for a 3.4 x 2.7 x 4.9 mm extent (one
+    # true extents. Measured (seed 0): the five pores +9.5, +2.2, -12.9 (the 7.4 mm one),
+    # +5.8 and -0.5 %; the shrinkage cluster 2.0 mm for a 3.4 x 2.7 x 4.9 mm extent (one
     # blob follows its brightest voids). On 52 such series: 269 of 270 found pores
     # measured, median error -1.0 %, 90 % within 9.6 %.
     sim, _, result = wheel_36

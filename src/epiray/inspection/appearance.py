@@ -13,8 +13,9 @@ for the clusters): the information is in the images, the model loses it.
 Here the model is the flaw's own appearance:
 
 1. Each view's window is resampled onto one grid in the casting's X-Y plane through the
-   point, through the projection's Jacobian, so that the part's rotation and the local
-   magnification are taken out and the flaw looks alike in every view.
+   point, through the full model (the grid's points projected into the view), so that the
+   part's rotation, the local magnification and the intensifier's distortion are taken out
+   and the flaw looks alike in every view.
 2. The view's flaw-free reference is subtracted, and what is left of the background,
    fitted on the grid's outer ring (a plane and the reference's gradients: its local
    sub-pixel misalignment, to first order), is removed; the mean over the views is the
@@ -136,6 +137,13 @@ def _stack(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray | N
                   np.array(corners, dtype=np.float64), np.array(kept, dtype=int))
 
 
+def _window_pixels(st: _Stack) -> np.ndarray:
+    """The pixels of each window of ``st``, row by row: (V, L L, 2) px."""
+    o = np.arange(st.y.shape[1], dtype=np.float64)
+    rows, cols = (a.ravel() for a in np.meshgrid(o, o, indexing="ij"))
+    return np.stack([cols + st.corner[:, 0, None], rows + st.corner[:, 1, None]], axis=2)
+
+
 def _sample(stack: np.ndarray, rows: np.ndarray, cols: np.ndarray, fill: float) -> np.ndarray:
     """Bilinear values of each layer of ``stack`` (V, A, B) at its own ``rows``, ``cols``
     (V, N); ``fill`` outside."""
@@ -144,16 +152,14 @@ def _sample(stack: np.ndarray, rows: np.ndarray, cols: np.ndarray, fill: float) 
                            mode="constant", cval=fill).reshape(rows.shape)
 
 
-def _template(st: _Stack, x: np.ndarray, j2: np.ndarray,
-              grid: tuple[np.ndarray, np.ndarray], radius_mm: float
-              ) -> tuple[np.ndarray, np.ndarray]:
+def _template(st: _Stack, pixels: np.ndarray, grid: tuple[np.ndarray, np.ndarray],
+              radius_mm: float) -> tuple[np.ndarray, np.ndarray]:
     """Each view's background-free patch on the grid of offsets ``grid`` (X, Y; (S,) each,
-    mm) around its projection ``x`` (V, 2) through ``j2`` (V, 2, 2) px/mm: (V, S), NaN where
+    mm) around the point, whose projections are ``pixels`` (V, S, 2): (V, S), NaN where
     unknown; and which views are usable (V,): they know ``MIN_COVERED`` of the flaw's disc
     (within ``RING`` of ``radius_mm``) and ``MIN_RING_COVERED`` of the ring beyond it."""
     gx, gy = grid
-    u = x[:, 0, None] + j2[:, 0, 0, None] * gx + j2[:, 0, 1, None] * gy
-    v = x[:, 1, None] + j2[:, 1, 0, None] * gx + j2[:, 1, 1, None] * gy
+    u, v = np.nan_to_num(pixels, nan=-1e6).transpose(2, 0, 1)  # no image: outside
     rows, cols = v - st.corner[:, 1, None], u - st.corner[:, 0, None]
     y = _sample(st.y, rows, cols, np.nan)
     known = (_sample(st.known.astype(np.float64), rows, cols, 0.0) > 0.999) & np.isfinite(y)
@@ -174,25 +180,23 @@ def _template(st: _Stack, x: np.ndarray, j2: np.ndarray,
     return patches, usable
 
 
-def _register(st: _Stack, x: np.ndarray, j2: np.ndarray, templates: np.ndarray,
-              spacing: float, radius_px: float) -> tuple[np.ndarray, np.ndarray]:
+def _register(st: _Stack, x: np.ndarray, j2: np.ndarray, offsets: np.ndarray,
+              templates: np.ndarray, spacing: float, radius_px: float
+              ) -> tuple[np.ndarray, np.ndarray]:
     """Each view's shift (V, 2) px that registers its window onto its template (V, G, G),
     and whether the view is usable: the template's amplitude there positive, the shift
-    under ``MAX_SHIFT_PX`` (V,)."""
+    under ``MAX_SHIFT_PX`` (V,). ``offsets`` (V, L L, 2) mm: where each window pixel's ray
+    meets the template's plane, from the point; a shift moves them through ``j2``."""
     n = (templates.shape[1] - 1) // 2
     grad_y, grad_x = np.gradient(templates, spacing, axis=(1, 2))
-    side = st.y.shape[1]
-    half = (side - 1) // 2
-    o = np.arange(side, dtype=np.float64)
+    half = (st.y.shape[1] - 1) // 2
     count = len(st.picked)
-    rows, cols = (np.broadcast_to(a.ravel(), (count, side * side))
-                  for a in np.meshgrid(o, o, indexing="ij"))
-    px_u, px_v = cols + st.corner[:, 0, None], rows + st.corner[:, 1, None]
+    px_u, px_v = _window_pixels(st).transpose(2, 0, 1)
     inside = ((np.abs(px_u - x[:, 0, None]) <= radius_px)
               & (np.abs(px_v - x[:, 1, None]) <= radius_px)
               & st.known.reshape(count, -1))
     weight = inside.astype(np.float64)
-    u, v = cols - half, rows - half
+    u, v = px_u - st.corner[:, 0, None] - half, px_v - st.corner[:, 1, None] - half
     fixed = np.stack([np.ones_like(u), u, v, st.ref_x.reshape(u.shape),
                       st.ref_y.reshape(u.shape)], axis=2)
     data = st.y.reshape(u.shape) * weight
@@ -200,10 +204,9 @@ def _register(st: _Stack, x: np.ndarray, j2: np.ndarray, templates: np.ndarray,
     shift = np.zeros((count, 2))
     amplitude = np.zeros(count)
     for _ in range(ITERATIONS):
-        du = px_u - (x[:, 0] + shift[:, 0])[:, None]
-        dv = px_v - (x[:, 1] + shift[:, 1])[:, None]
-        gx = inverse_j[:, 0, 0, None] * du + inverse_j[:, 0, 1, None] * dv
-        gy = inverse_j[:, 1, 0, None] * du + inverse_j[:, 1, 1, None] * dv
+        moved = inverse_j @ shift[:, :, None]  # (V, 2, 1) mm
+        gx = offsets[:, :, 0] - moved[:, 0]
+        gy = offsets[:, :, 1] - moved[:, 1]
         ri, ci = gy / spacing + n, gx / spacing + n
         t = _sample(templates, ri, ci, 0.0)
         tx, ty = _sample(grad_x, ri, ci, 0.0), _sample(grad_y, ri, ci, 0.0)
@@ -304,7 +307,12 @@ def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
         n = int(np.ceil(radius_mm / spacing))
         g = np.arange(-n, n + 1) * spacing
         gy, gx = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
-        patches, usable = _template(st, x, j2, (gx, gy), radius_mm)
+        # The grid is projected through the full model, not the Jacobian: the intensifier's
+        # distortion bends a large flaw's image, and its centroid under the Jacobian's
+        # straight map lies off its centre's projection (for a 7 mm ball, 0.2 mm of depth).
+        plane = point + np.stack([gx, gy, np.zeros_like(gx)], axis=1)
+        picked = view_ids[st.picked]
+        patches, usable = _template(st, views.project(plane, picked), (gx, gy), radius_mm)
         if usable.sum() < MIN_VIEWS:
             return None
         seen = np.isfinite(patches) & usable[:, None]
@@ -319,11 +327,14 @@ def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
         loo = np.where(others > 0, (total[None] - np.where(seen, patches, 0.0))
                        / np.maximum(others, 1), template[None])
         side = 2 * n + 1
-        shift, good = _register(st, x, j2, loo.reshape(-1, side, side), spacing, radius_px)
+        offsets = views.back_project_to_plane(picked, _window_pixels(st), float(point[2]))
+        offsets -= point[:2]
+        shift, good = _register(st, x, j2, offsets, loo.reshape(-1, side, side), spacing,
+                                radius_px)
         good &= usable
         if good.sum() < MIN_VIEWS:
             return None
-        registered = view_ids[st.picked[good]]
+        registered = picked[good]
         centres = x[good] + shift[good]
         point, _ = views.robust_refine(registered, centres, point, robust_px)
         mass = np.clip(template, 0.0, None) * disc

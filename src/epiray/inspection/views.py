@@ -122,6 +122,47 @@ class ViewSet:
         jac = ((x[:, 1:4] - x[:, 4:7]) / (2 * step)).transpose(0, 2, 1).reshape(-1, 3)
         return x[:, 0], jac
 
+    def back_project_to_plane(self, views: np.ndarray, pixels: np.ndarray, z_mm: float
+                              ) -> np.ndarray:
+        """Where the rays through pixels meet the casting's plane ``Z = z_mm``.
+
+        The inverse of :meth:`project` for points of that plane, through the full model
+        (the intensifier's distortion included), not its first-order Jacobian.
+
+        Parameters
+        ----------
+        views : ndarray of int, (V,)
+        pixels : ndarray, (V, N, 2)
+            Pixels of each view, px.
+        z_mm : float
+            The plane, casting Z, mm.
+
+        Returns
+        -------
+        ndarray, (V, N, 2)
+            Casting X, Y of the plane's points, mm.
+
+        Examples
+        --------
+        >>> from epiray import HyperbolicModel
+        >>> model = HyperbolicModel.c0001()
+        >>> views = ViewSet(model, [Pose.from_manipulator(1.27, 88, 510, 0.032, 0, 0.5)])
+        >>> x = views.project(np.array([[-40.0, 10.0, -15.0]]))
+        >>> views.back_project_to_plane(np.array([0]), x, -15.0).round(9).tolist()
+        [[[-40.0, 10.0]]]
+        """
+        views = np.asarray(views, int)
+        pixels = np.asarray(pixels, dtype=np.float64)
+        ideal = self.model.pixels_to_ideal(pixels.reshape(-1, 2)).reshape(pixels.shape)
+        mats = self.matrices[views]
+        # the plane's points (X, Y, 1) to homogeneous ideal points, one homography a view
+        plane = np.stack([mats[:, :, 0], mats[:, :, 1], mats[:, :, 2] * z_mm + mats[:, :, 3]],
+                         axis=2)
+        h = np.concatenate([ideal, np.ones(ideal.shape[:2] + (1,))], axis=2)
+        back = np.einsum("vij,vnj->vni", np.linalg.inv(plane), h)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return back[..., :2] / back[..., 2:3]
+
     def refine(self, views: np.ndarray, pixels: np.ndarray, start: np.ndarray,
                iterations: int = 6, weights: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray]:

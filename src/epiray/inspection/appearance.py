@@ -186,7 +186,8 @@ def _register(st: _Stack, x: np.ndarray, j2: np.ndarray, offsets: np.ndarray,
     """Each view's shift (V, 2) px that registers its window onto its template (V, G, G),
     and whether the view is usable: the template's amplitude there positive, the shift
     under ``MAX_SHIFT_PX`` (V,). ``offsets`` (V, L L, 2) mm: where each window pixel's ray
-    meets the template's plane, from the point; a shift moves them through ``j2``."""
+    meets the template's plane, from the point; a view's shift moves them by its inverse
+    through ``j2`` (V, 2, 2) px/mm."""
     n = (templates.shape[1] - 1) // 2
     grad_y, grad_x = np.gradient(templates, spacing, axis=(1, 2))
     half = (st.y.shape[1] - 1) // 2

@@ -248,12 +248,9 @@ def _extent_px(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray
     if st is None:
         return 0.0
     count, side = st.y.shape[:2]
-    o = np.arange(side, dtype=np.float64)
-    x = projected[st.picked]
-    du = o[None, None, :] + st.corner[:, 0, None, None] - x[:, 0, None, None]
-    dv = o[None, :, None] + st.corner[:, 1, None, None] - x[:, 1, None, None]
+    du, dv = (_window_pixels(st) - projected[st.picked][:, None]).transpose(2, 0, 1)
     bins = half + 1
-    radius = np.hypot(du, dv).astype(int)  # (V, side, side), 1-px annuli
+    radius = np.hypot(du, dv).astype(int).reshape(count, side, side)  # 1-px annuli
     use = st.known & (radius < bins)
     index = (np.arange(count)[:, None, None] * bins + radius)[use]
     sums = np.bincount(index, st.y[use], minlength=count * bins).reshape(count, bins)

@@ -321,8 +321,8 @@ def _without_neighbours(masks: Sequence[np.ndarray] | None, shape: tuple[int, in
         if shared.size == 0:
             continue
         centres = other.pixels[at_other]
-        near = np.hypot(*(centres - own[at_own]).T) >= NEIGHBOUR_MARGIN_PX
-        for k, c, r in zip(shared[near], centres[near], other.radii[at_other][near],
+        apart = np.hypot(*(centres - own[at_own]).T) >= NEIGHBOUR_MARGIN_PX  # not the same image
+        for k, c, r in zip(shared[apart], centres[apart], other.radii[at_other][apart],
                            strict=True):
             discs.setdefault(int(k), []).append((c, r + NEIGHBOUR_MARGIN_PX))
     if not discs:

@@ -9,8 +9,9 @@ from scipy.ndimage import gaussian_filter
 
 from epiray import HyperbolicModel
 from epiray.inspection.appearance import _extent_px, appearance_point
-from epiray.inspection.flaws import _Group, _without_neighbours
+from epiray.inspection.flaws import _Group, _subtract_ghosts, _without_neighbours
 from epiray.inspection.multiview_fit import fit_blob_point
+from epiray.inspection.structures import symmetric_copies
 from epiray.inspection.views import ViewSet
 from inspection_synth import synthetic_poses
 
@@ -247,3 +248,48 @@ def test_a_flaw_beside_the_casting_s_edge_is_fitted_on_the_views_that_show_its_d
         assert fit is not None
         assert fit.views.tolist() == ids.tolist()
         assert np.linalg.norm(fit.position - TRUTH) < 0.25
+
+
+def test_a_stronger_flaw_s_ghost_is_taken_out_of_the_references():
+    """Each of 12 views has for reference the view 72 degrees on (a copy one step of a
+    5-fold symmetry away, its pixels those of the part turned back by the step). The copy
+    shows a stronger 5 mm pore near where the view shows a 4 mm one, 8-12 mm deeper or
+    shallower: its ghost, dark in the difference, lies 1-5 px from the flaw's centre or
+    9-13 px beside it and moves across it from view to view, as the ghosts of C0001's own
+    flaws lie on superimposed ones (sup32 #6: 2.08 mm off in depth). The stronger pore's
+    appearance, fitted on its own views, renders its ghost, and with it taken out the fainter
+    pore is placed on its point. Measured: 0.15 and 0.01 mm off (ghost on it and beside);
+    with the ghost, no fit and 3.8 mm off. Of the ghost's 9.1-9.4 log units at its centre,
+    under 0.2 are left."""
+    poses = synthetic_poses(30, step_deg=4.0)  # view k + 18 is the part turned by 72 deg
+    model = HyperbolicModel.c0001()
+    views = ViewSet(model, poses)
+    own, copy_views = np.arange(12), np.arange(18, 30)
+    shown = np.concatenate([own, copy_views])
+    for offset in ([0.5, 0.0, 12.0], [0.0, 2.5, -8.0]):
+        # the copy view (step -1: R_c S_-1 = R_k) shows the stronger pore at TRUTH + offset
+        stronger = symmetric_copies(TRUTH + offset, 5, steps=[-1])[0]
+        images, backgrounds = _dome_scene(ViewSet(model, [poses[k] for k in shown]),
+                                          [(TRUTH, 2.0, 0.0, 6.0), (stronger, 2.5, 0.0, 10.0)],
+                                          0.5, 0)
+        logs = [None] * 30
+        for k, image in zip(shown, images, strict=True):
+            logs[k] = image
+        flawless = [None] * 18 + backgrounds[:12]
+        fit = appearance_point(views, logs, flawless, copy_views, stronger, 16.0)
+        references = [logs[k + 18] for k in own] + [None] * 18
+        copies = [[(k + 18, -1, 0.0)] for k in own] + [None] * 18
+        before = appearance_point(views, logs, references, own, START, 10.0)
+        assert before is None or np.linalg.norm(before.position - TRUTH) > 1.0
+
+        cleaned, private = list(references), set()
+        _subtract_ghosts(cleaned, private, views, fit, copies, 5)
+        assert private == set(own.tolist())
+        assert all(cleaned[k] is references[k] for k in range(12, 30))
+        after = appearance_point(views, logs, cleaned, own, START, 10.0)
+        assert np.linalg.norm(after.position - TRUTH) < 0.25
+        ghost = views.project((TRUTH + offset)[None], own)[:, 0]
+        for k, (x, y) in zip(own, np.round(ghost).astype(int), strict=True):
+            centre = (slice(y - 3, y + 4), slice(x - 3, x + 4))
+            assert (references[k] - backgrounds[0])[centre].mean() > 8.0  # not written to
+            assert abs((cleaned[k] - backgrounds[0])[centre].mean()) < 0.3

@@ -71,12 +71,60 @@ class AppearanceFit:
         added), px.
     moved_px : float
         Median distance between the point's projections and the starting point's, px.
+    template : ndarray, (G, G)
+        The flaw's appearance, the last round's mean of its background-free windows
+        resampled onto a square grid in the casting's X-Y plane (rows along Y), log units.
+    template_centre : ndarray, (3,)
+        The grid's centre, casting coordinates, mm.
+    spacing_mm : float
+        The grid's spacing, mm.
     """
 
     position: np.ndarray
     views: np.ndarray
     pixels: np.ndarray
     moved_px: float
+    template: np.ndarray
+    template_centre: np.ndarray
+    spacing_mm: float
+
+    @property
+    def radius_mm(self) -> float:
+        """Half the template's side, mm."""
+        return (self.template.shape[0] - 1) / 2 * self.spacing_mm
+
+    def render(self, views: ViewSet, view: int, pixels: np.ndarray, turn_rad: float = 0.0
+               ) -> np.ndarray:
+        """The flaw's image at pixels of a view, as its template shows it.
+
+        Each pixel's ray meets the template's plane at ``q``; its value is the template's at
+        ``q`` (bilinear; 0 off the template). With ``turn_rad``, at ``q`` turned by that angle
+        about the casting's z axis: what a copy view, which shows the part turned so
+        (:mod:`epiray.inspection.background`), maps onto these pixels.
+
+        Parameters
+        ----------
+        views : ViewSet
+        view : int
+        pixels : ndarray, (N, 2)
+            Pixels of the view, px.
+        turn_rad : float, optional
+            Rad.
+
+        Returns
+        -------
+        ndarray, (N,)
+            Log units.
+        """
+        q = views.back_project_to_plane(np.array([view]), np.asarray(pixels)[None],
+                                        float(self.template_centre[2]))[0]
+        c, s = np.cos(turn_rad), np.sin(turn_rad)
+        q = np.column_stack([c * q[:, 0] - s * q[:, 1], s * q[:, 0] + c * q[:, 1]])
+        n = (self.template.shape[0] - 1) / 2
+        rows, cols = ((q - self.template_centre[:2]) / self.spacing_mm + n)[:, ::-1].T
+        return map_coordinates(self.template, [np.nan_to_num(rows, nan=-1e6),
+                                               np.nan_to_num(cols, nan=-1e6)],
+                               order=1, mode="constant", cval=0.0)
 
 
 @dataclass
@@ -284,9 +332,10 @@ def _extent_px(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray
 def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
             references: Sequence[np.ndarray | None], masks: Sequence[np.ndarray] | None,
             view_ids: np.ndarray, start: np.ndarray, radius_px: float, rounds: int,
-            robust_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+            robust_px: float) -> tuple | None:
     """:func:`appearance_point`'s rounds with the template's radius ``radius_px``: the point
-    (3,) mm, the views registered (V,) and their centres (V, 2) px; or None."""
+    (3,) mm, the views registered (V,), their centres (V, 2) px, and the last round's
+    template (G, G), its centre (3,) mm and spacing, mm; or None."""
     point = start.copy()
     fit = None
     for _ in range(rounds):
@@ -309,6 +358,7 @@ def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
         # distortion bends a large flaw's image, and its centroid under the Jacobian's
         # straight map lies off its centre's projection (for a 7 mm ball, 0.2 mm of depth).
         plane = point + np.stack([gx, gy, np.zeros_like(gx)], axis=1)
+        grid_centre = point.copy()
         picked = view_ids[st.picked]
         patches, usable = _template(st, views.project(plane, picked), (gx, gy), radius_mm)
         if usable.sum() < MIN_VIEWS:
@@ -338,9 +388,9 @@ def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
         mass = np.clip(template, 0.0, None) * disc
         offset = np.array([(mass * gx).sum(), (mass * gy).sum()]) / mass.sum()
         point[:2] += offset
-        fit = (registered, centres + j2[good] @ offset)
-    registered, pixels = fit
-    return point, registered, pixels
+        fit = (registered, centres + j2[good] @ offset,
+               template.reshape(side, side), grid_centre, spacing)
+    return (point, *fit)
 
 
 def appearance_point(views: ViewSet, log_images: Sequence[np.ndarray],
@@ -406,6 +456,7 @@ def appearance_point(views: ViewSet, log_images: Sequence[np.ndarray],
                       rounds, robust_px)
     if fit is None:
         return None
-    point, registered, pixels = fit
+    point, registered, pixels, template, centre, spacing = fit
     moved = views.project(point[None], view_ids)[:, 0] - first
-    return AppearanceFit(point, registered, pixels, float(np.median(np.hypot(*moved.T))))
+    return AppearanceFit(point, registered, pixels, float(np.median(np.hypot(*moved.T))),
+                         template, centre, spacing)

@@ -16,6 +16,7 @@ from .features import boxes_around, clip_boxes, region_features
 from .parameters import InspectionParameters
 from .potential import FrameEvidence
 from .sizing import flaw_diameter
+from .structures import symmetric_copies
 from .tracking import Track, inside_mask
 from .verification import joint_refit
 from .views import ViewSet
@@ -155,7 +156,8 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
                   evidence: Sequence[FrameEvidence], params: InspectionParameters,
                   mean_references: Sequence[np.ndarray | None] | None = None,
                   log_images: Sequence[np.ndarray] | None = None,
-                  masks: Sequence[np.ndarray] | None = None):
+                  masks: Sequence[np.ndarray] | None = None,
+                  copies: Sequence[list | None] | None = None):
     """Merge accepted tracks into flaws; boxes per view (union over merged tracks), and
     (``params.fill_gaps``) the predicted boxes of the flaws' gaps.
 
@@ -165,7 +167,10 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
     ``params.appearance_point`` every flaw's point is then registered on its own appearance
     (:mod:`epiray.inspection.appearance`), with the other flaws' images masked out of its
     windows, and its size measured on the images as read against them; without references
-    it has no size.
+    it has no size. The flaws are taken strongest first, and with ``copies`` each flaw's
+    ghosts (its image in the copy views the references are the mean of) are taken out of
+    the references the fainter flaws are fitted and measured against, once its appearance's
+    point is accepted.
 
     Parameters
     ----------
@@ -188,6 +193,9 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
         Per view its :func:`~epiray.inspection.potential.log_grey` and
         :func:`~epiray.inspection.potential.casting_mask`, for the appearance's point
         (without log images, there is none).
+    copies : sequence of list or None, optional
+        Per view the copy views its reference is the mean of,
+        :attr:`~epiray.inspection.background.SymmetricBackground.copies` (None: none).
 
     Returns
     -------
@@ -203,6 +211,9 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
     fit_appearance = (mean_references is not None and log_images is not None
                       and params.appearance_point)
     raw = [images[f] for f in order]
+    # the references as the fainter flaws see them, the stronger ones' ghosts taken out
+    references = None if mean_references is None else list(mean_references)
+    private: set[int] = set()  # views whose reference is already a copy of its own
     # Every flaw's views and point first: its appearance is fitted with the others' images
     # masked out of its windows.
     groups = [_merge_group([accepted[i] for i in group], viewset, raw, shape, mean_references,
@@ -218,10 +229,13 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
                 axis=1))) / 2.0 + APPEARANCE_MARGIN_PX
             own_masks = _without_neighbours(masks, shape, viewset, group,
                                             groups[:index] + groups[index + 1:])
-            fit = appearance_point(viewset, log_images, mean_references, views, position,
+            fit = appearance_point(viewset, log_images, references, views, position,
                                    radius, masks=own_masks, robust_px=params.robust_px)
             if (fit is not None and fit.moved_px <= params.joint_max_move_px
                     and np.linalg.norm(fit.position - position) <= params.appearance_max_move_mm):
+                if copies is not None and params.symmetry_order > 1:
+                    _subtract_ghosts(references, private, viewset, fit, copies,
+                                     params.symmetry_order)
                 position = fit.position
                 pixels = pixels.copy()
                 pixels[np.searchsorted(views, fit.views)] = fit.pixels
@@ -236,7 +250,7 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
         start = max(float(np.median([t.features.get("scale", params.fit_sigma_px)
                                      for t in members])), float(np.median(group.radii)) / 1.18)
         flaw.size_mm, flaw.size_spread_mm = flaw_diameter(
-            viewset, raw, mean_references, views, pixels, position, start,
+            viewset, raw, references, views, pixels, position, start,
             params.system_blur_px)
         if params.fill_gaps:
             _predict_gaps(viewset, evidence, order, views, flaw, params.completeness_margin_px)
@@ -339,6 +353,66 @@ def _without_neighbours(masks: Sequence[np.ndarray] | None, shape: tuple[int, in
             mask[y0:y1, x0:x1] &= (xx - cx) ** 2 + (yy - cy) ** 2 > r * r
         out[k] = mask
     return out
+
+
+def _subtract_ghosts(references: list, private: set, viewset: ViewSet, fit,
+                     copies: Sequence[list | None], order: int) -> None:
+    """Take a flaw's ghosts out of the references, in place.
+
+    A view's reference is the mean of its aligned copy views
+    (:mod:`epiray.inspection.background`). A copy view ``c``, ``step`` symmetry steps away,
+    shows the part's point ``p`` of the view where it shows ``S_step p``; where it shows the
+    flaw, the mean holds the flaw's image over the number of copies, dark in the difference,
+    at the flaw's point turned back by the step. That image is rendered from the flaw's
+    appearance ``fit`` (:meth:`~epiray.inspection.appearance.AppearanceFit.render`) and
+    subtracted. The views in ``private`` hold copies of their own already; the others' are
+    copied first (and added to it), so that the references given are not written to.
+
+    Parameters
+    ----------
+    references : list of ndarray (H, W) or None
+        Per view, log units.
+    private : set of int
+    viewset : ViewSet
+    fit : AppearanceFit
+    copies : sequence of list or None
+        Per view its copies ``(view, step, offset_deg)``
+        (:attr:`~epiray.inspection.background.SymmetricBackground.copies`).
+    order : int
+        The part's symmetry order.
+    """
+    point = fit.template_centre
+    shape = next(r.shape for r in references if r is not None)
+    seen = viewset.project(point[None])[:, 0]  # (V, 2): where each view shows the flaw
+    visible = (np.isfinite(seen).all(axis=1) & (seen[:, 0] >= 0) & (seen[:, 0] < shape[1])
+               & (seen[:, 1] >= 0) & (seen[:, 1] < shape[0]))
+    steps = sorted({step for view_copies in copies if view_copies for _, step, _ in view_copies})
+    ghosts = dict(zip(steps, symmetric_copies(point, order, steps=[-s for s in steps]),
+                      strict=True))
+    for k, view_copies in enumerate(copies):
+        if not view_copies or references[k] is None:
+            continue
+        for c, step, _ in view_copies:
+            if not visible[c]:
+                continue
+            at, jac = viewset.project_with_jacobian(ghosts[step], np.array([k]))
+            scale = np.abs(jac[:, :2]).sum(axis=1).max()  # px per mm, at most
+            if not (np.isfinite(at).all() and np.isfinite(scale)):
+                continue
+            reach = int(np.ceil(fit.radius_mm * scale)) + 1  # the template's half side, px
+            x0, x1 = max(int(at[0, 0]) - reach, 0), min(int(at[0, 0]) + reach + 2, shape[1])
+            y0, y1 = max(int(at[0, 1]) - reach, 0), min(int(at[0, 1]) + reach + 2, shape[0])
+            if x0 >= x1 or y0 >= y1:
+                continue
+            yy, xx = np.mgrid[y0:y1, x0:x1]
+            image = fit.render(viewset, k, np.column_stack([xx.ravel(), yy.ravel()]),
+                               2.0 * np.pi * step / order).reshape(xx.shape)
+            if k not in private:
+                references[k] = references[k].copy()
+                private.add(k)
+            # every copy covers the flaw's image here, as a rule: the mean is over all
+            references[k][y0:y1, x0:x1] -= (image / len(view_copies)).astype(
+                references[k].dtype)
 
 
 def _predict_gaps(viewset: ViewSet, evidence: Sequence[FrameEvidence], order: Sequence[int],

@@ -299,7 +299,8 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
 
     flaws, detections, owner, predicted = collect_flaws(
         model, pose_list, order, images, tracks, evidence, params,
-        references if with_reference else None, logs, masks)
+        references if with_reference else None, logs, masks,
+        [None if bg is None else bg.copies for bg in backgrounds])
     return InspectionResult(order, flaws, detections, owner, single, tracks,
                             dict(zip(order, evidence, strict=True)), timings, messages, params,
                             len(hyp), single_features, predicted, alignment)

@@ -106,10 +106,11 @@ class AppearanceFit:
         ----------
         views : ViewSet
         view : int
+            The view's index in ``views``.
         pixels : ndarray, (N, 2)
             Pixels of the view, px.
         turn_rad : float, optional
-            Rad.
+            The turn about the casting's z axis, rad (0: the flaw where it is).
 
         Returns
         -------
@@ -332,7 +333,8 @@ def _extent_px(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray
 def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
             references: Sequence[np.ndarray | None], masks: Sequence[np.ndarray] | None,
             view_ids: np.ndarray, start: np.ndarray, radius_px: float, rounds: int,
-            robust_px: float) -> tuple | None:
+            robust_px: float
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float] | None:
     """:func:`appearance_point`'s rounds with the template's radius ``radius_px``: the point
     (3,) mm, the views registered (V,), their centres (V, 2) px, and the last round's
     template (G, G), its centre (3,) mm and spacing, mm; or None."""

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..geometry.model import ProjectionModel
 from ..geometry.pose import Pose
-from .appearance import appearance_point
+from .appearance import AppearanceFit, appearance_point
 from .features import boxes_around, clip_boxes, region_features
 from .parameters import InspectionParameters
 from .potential import FrameEvidence
@@ -355,8 +355,8 @@ def _without_neighbours(masks: Sequence[np.ndarray] | None, shape: tuple[int, in
     return out
 
 
-def _subtract_ghosts(references: list, private: set, viewset: ViewSet, fit,
-                     copies: Sequence[list | None], order: int) -> None:
+def _subtract_ghosts(references: list, private: set[int], viewset: ViewSet,
+                     fit: AppearanceFit, copies: Sequence[list | None], order: int) -> None:
     """Take a flaw's ghosts out of the references, in place.
 
     A view's reference is the mean of its aligned copy views

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import map_coordinates
 
+from ..geometry.pose import rotation_z
 from .multiview_fit import MIN_COVERED, MIN_VIEWS, _residual, _solve
 from .views import ViewSet
 
@@ -119,8 +120,7 @@ class AppearanceFit:
         """
         q = views.back_project_to_plane(np.array([view]), np.asarray(pixels)[None],
                                         float(self.template_centre[2]))[0]
-        c, s = np.cos(turn_rad), np.sin(turn_rad)
-        q = np.column_stack([c * q[:, 0] - s * q[:, 1], s * q[:, 0] + c * q[:, 1]])
+        q = q @ rotation_z(turn_rad)[:2, :2].T
         n = (self.template.shape[0] - 1) / 2
         rows, cols = ((q - self.template_centre[:2]) / self.spacing_mm + n)[:, ::-1].T
         return map_coordinates(self.template, [np.nan_to_num(rows, nan=-1e6),

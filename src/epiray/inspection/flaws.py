@@ -387,21 +387,23 @@ def _subtract_ghosts(references: list, private: set[int], viewset: ViewSet,
     visible = (np.isfinite(seen).all(axis=1) & (seen[:, 0] >= 0) & (seen[:, 0] < shape[1])
                & (seen[:, 1] >= 0) & (seen[:, 1] < shape[0]))
     steps = sorted({step for view_copies in copies if view_copies for _, step, _ in view_copies})
-    ghosts = dict(zip(steps, symmetric_copies(point, order, steps=[-s for s in steps]),
-                      strict=True))
+    everywhere = np.arange(len(copies))
+    at, scale = {}, {}  # per step: the ghost's pixel in every view (V, 2), its px per mm (V,)
+    for step, ghost in zip(steps, symmetric_copies(point, order, steps=[-s for s in steps]),
+                           strict=True):
+        at[step], jac = viewset.project_with_jacobian(ghost, everywhere)
+        scale[step] = np.abs(jac.reshape(-1, 2, 3)[:, :, :2]).sum(axis=2).max(axis=1)
     for k, view_copies in enumerate(copies):
         if not view_copies or references[k] is None:
             continue
         for c, step, _ in view_copies:
-            if not visible[c]:
+            ghost_x, ghost_y = at[step][k]
+            if not (visible[c] and np.isfinite([ghost_x, ghost_y, scale[step][k]]).all()):
                 continue
-            at, jac = viewset.project_with_jacobian(ghosts[step], np.array([k]))
-            scale = np.abs(jac[:, :2]).sum(axis=1).max()  # px per mm, at most
-            if not (np.isfinite(at).all() and np.isfinite(scale)):
-                continue
-            reach = int(np.ceil(fit.radius_mm * scale)) + 1  # the template's half side, px
-            x0, x1 = max(int(at[0, 0]) - reach, 0), min(int(at[0, 0]) + reach + 2, shape[1])
-            y0, y1 = max(int(at[0, 1]) - reach, 0), min(int(at[0, 1]) + reach + 2, shape[0])
+            # the template's half side, px (the view's px per mm, at most)
+            reach = int(np.ceil(fit.radius_mm * scale[step][k])) + 1
+            x0, x1 = max(int(ghost_x) - reach, 0), min(int(ghost_x) + reach + 2, shape[1])
+            y0, y1 = max(int(ghost_y) - reach, 0), min(int(ghost_y) + reach + 2, shape[0])
             if x0 >= x1 or y0 >= y1:
                 continue
             yy, xx = np.mgrid[y0:y1, x0:x1]

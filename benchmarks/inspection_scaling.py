@@ -43,7 +43,8 @@ FRAME_COUNTS = (9, 18, 36, 72)
 SEED_COUNTS = (15, 30, 60, 120, 240)
 NO_SYMMETRY = InspectionParameters(symmetry_order=1)  # the simulator declares 5
 SYMMETRY = InspectionParameters(symmetry_order=5)
-STAGES = ("references", "potential_flaws", "matching", "tracking")
+STAGES = ("references", "potential_flaws", "matching", "tracking", "collect_flaws",
+          "without_flaws")
 
 
 def _sequence(folder: Path) -> Path:

@@ -10,7 +10,12 @@ import pytest
 
 from epiray.geometry import HyperbolicModel
 from epiray.geometry.pose import Pose, rotation_z
-from epiray.inspection.background import copy_views, misalignment_px, symmetric_backgrounds
+from epiray.inspection.background import (
+    copy_views,
+    misalignment_px,
+    symmetric_backgrounds,
+    without_flaws,
+)
 from epiray.inspection.parameters import InspectionParameters
 from epiray.inspection.potential import analyse_frame, casting_mask, log_grey
 from epiray.inspection.structures import contrast_beside_copies
@@ -238,3 +243,42 @@ def test_a_real_flaw_at_another_flaws_symmetric_place_keeps_its_contrast(wheel_v
     # little the difference keeps); without it no positive contrast at all (NaN).
     assert ratios[0] > 5.0
     assert np.isnan(ratios[1])
+
+
+def test_references_are_made_again_without_a_copy_views_flaw(wheel_views):
+    # Copy view 1 shows a pore, and puts it into view 0's and view 2's references at its
+    # point turned back by their steps: a dark ghost there. Its image taken out of view 1,
+    # those references are what copies without it give, through the same maps; view 1's
+    # own difference (its copies hold no flaw) and the mean of the copies stay as they were.
+    model, poses, _, _, _ = wheel_views
+    detector, wheel = Detector(), Wheel()
+    pore = random_flaws(wheel, 1, np.random.default_rng(12), model=model, poses=poses[1:2],
+                        detector=detector, size_mm=(4.0, 5.0), shrinkage_fraction=0.0)
+    part = FlawedPhantom(wheel, pore[0].voids)
+    images = [render(model, part, p, detector=detector, seed=k) for k, p in enumerate(poses[:3])]
+    logs, masks, refs = _difference(model, poses[:3], images, max_offset_deg=0.5,
+                                    plane_z_mm=-15.0, align_px=0.0, tolerance_factor=0.0)
+    image = (log_grey(render(model, part, poses[1], detector=detector, noise=False))
+             - log_grey(render(model, wheel, poses[1], detector=detector, noise=False)))
+    rows, cols = np.nonzero(np.abs(image) > 1e-3)
+    window = image[rows.min():rows.max() + 1, cols.min():cols.max() + 1]
+    cleaned = without_flaws(refs, logs, masks, {1: [(rows.min(), cols.min(), window)]})
+    without = list(logs)
+    without[1] = logs[1] - image.astype(np.float32)
+    expected = symmetric_backgrounds(without, masks, poses[:3], model, 5, max_offset_deg=0.5,
+                                     plane_z_mm=-15.0, align_px=0.0, tolerance_factor=0.0)
+    assert cleaned[1] is refs[1]
+    for v in (0, 2):
+        assert cleaned[v].mean_log_image is refs[v].mean_log_image
+        np.testing.assert_array_equal(cleaned[v].valid, expected[v].valid)
+        np.testing.assert_allclose(cleaned[v].difference, expected[v].difference, atol=1e-5)
+    # The ghost in view 0: the pore turned back by copy 1's step (-1).
+    ghost = rotation_z(2.0 * np.pi / 5.0) @ pore[0].voids[0].centre
+    x, y = np.rint(model.project(ghost[None], poses[0])[0]).astype(int)
+    centre = (slice(y - 1, y + 2), slice(x - 1, x + 2))
+    typical = np.median(refs[0].difference[refs[0].valid & masks[0]])
+    # Measured: -6.75 log units before, -0.73 after, where the difference is -0.96 in the
+    # median (the dilated max of two noisy copies lies above the view).
+    assert refs[0].difference[centre].mean() < typical - 5.0
+    assert abs(cleaned[0].difference[centre].mean() - typical) < 0.3
+    assert without_flaws(refs, logs, masks, {}) == refs

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from epiray.inspection.features import boxes_around, region_features
 from epiray.inspection.parameters import InspectionParameters
@@ -106,3 +107,27 @@ def test_boxes_are_clipped_and_sized_by_radius():
     b = boxes_around(np.array([[2.0, 50.0], [50.0, 50.0]]), np.array([3.0, 30.0]), (100, 100))
     assert b[0].tolist() == [0.0, 44.0, 8.0, 56.0]
     assert b[1].tolist() == [30.0, 30.0, 70.0, 70.0]  # half-side capped at 20 px
+
+
+def test_a_frame_analysed_again_like_before_changes_only_near_the_change():
+    # The response is normalised by the casting's mean response, the evidence ranked among
+    # the casting's pixels: a change anywhere moves both a little everywhere. Kept from the
+    # analysis before (``like``), they change only within the normalising window of it.
+    image = _scene()
+    before = analyse_frame(image)
+    again = analyse_frame(image, like=before)
+    np.testing.assert_array_equal(again.response, before.response)
+    np.testing.assert_array_equal(again.levels, before.levels)
+    np.testing.assert_array_equal(again.peaks, before.peaks)
+    assert len(before.normalisers) == len(InspectionParameters().sigmas_px)
+    changed = image.copy()
+    changed[180:200, 100:120] = np.clip(changed[180:200, 100:120].astype(int) + 25, 0, 255)
+    like = analyse_frame(changed, like=before)
+    plain = analyse_frame(changed)
+    yy, xx = np.mgrid[: image.shape[0], : image.shape[1]]
+    far = before.mask & ((np.abs(yy - 190) > 60) | (np.abs(xx - 110) > 60))
+    np.testing.assert_array_equal(like.response[far], before.response[far])
+    np.testing.assert_array_equal(like.levels, before.levels)
+    assert np.abs(plain.response[far] - before.response[far]).max() > 1e-4
+    with pytest.raises(ValueError, match="analysed at 2 scales"):
+        analyse_frame(image, InspectionParameters(sigmas_px=(1.5,)), like=before)

@@ -284,3 +284,32 @@ def test_superimposed_c0001_with_the_wheel_symmetry_declared(c0001, superimposed
     assert scores.found >= 5 and sum(e <= 1.0 for e in scores.errors_mm) >= 5
     assert boxes.recall >= 0.95 and boxes.precision >= 0.98
 
+
+
+def test_a_pore_under_the_ghost_of_a_c0001_flaw_is_found_against_references_without_it(
+        c0001, tmp_path):
+    # A 3 mm pore at the symmetric place of C0001's largest flaw (6.2 mm; its point with
+    # the symmetry declared), two steps on and 10 mm shallower: the copy views that show
+    # that flaw put it, bright, into the references of the views that show the pore, over
+    # it. Found once the flaws found are taken out of the copies and the frames analysed
+    # again; missed without.
+    from epiray.inspection.structures import symmetric_copies
+    from epiray.simulation.flaws import Void
+
+    largest = np.array([-41.07, 48.21, -27.56])
+    pore = symmetric_copies(largest, 5, steps=[2])[0] + [0.0, 0.0, 10.0]
+    sim = superimpose_flaws(c0001, tmp_path / "hidden",
+                            flaws=[Flaw(1, (Void(pore, [3.0] * 3),))], blur_px=1.5)
+    series = load_gdxray(sim.path)
+    results = {clean: inspect_series(series, InspectionParameters(
+        symmetry_order=5, clean_references=clean))[0] for clean in (False, True)}
+    nearest = {clean: min(np.linalg.norm(f.position_mm - pore) for f in r.flaws)
+               for clean, r in results.items()}
+    # Measured: 6 flaws, the nearest 82 mm away, without; 7 with, the pore 0.09 mm off in
+    # 13 views, C0001's six where they were.
+    assert nearest[False] > 10.0 and len(results[False].flaws) == 6
+    assert nearest[True] < 0.5 and len(results[True].flaws) == 7
+    assert "without_flaws" in results[True].timings
+    for flaw in results[False].flaws:
+        assert min(np.linalg.norm(f.position_mm - flaw.position_mm)
+                   for f in results[True].flaws) < 0.1

@@ -438,3 +438,30 @@ def test_peak_search_matches_a_pixel_by_pixel_search():
                     wsum, sx, sy = wsum + v, sx + v * xx, sy + v * yy
         np.testing.assert_allclose(x, [sx / wsum, sy / wsum], atol=1e-5)
         assert e == pytest.approx(float(frame.evidence(best)))
+
+
+def test_a_copy_at_a_known_flaw_does_not_make_a_track_a_structure():
+    # Two flaws, the second at the first's symmetric place (one step back): the first's
+    # copy there shows the second's evidence, and the first is taken for a structure. Once
+    # the second is a known flaw, that copy is ignored: the other copies show nothing.
+    from epiray.inspection.potential import analyse_frame
+    from epiray.inspection.structures import copy_evidence_ratio, symmetric_copies
+
+    point = TRUE_POINTS[1]
+    other = symmetric_copies(point, 5, steps=[-1])[0]
+    images, poses, model, _ = synthetic_sequence(n_frames=24, seed=8, false_blobs=0,
+                                                 points=np.stack([point, other]))
+    order = sorted(images)
+    views = ViewSet(model, [poses[f] for f in order])
+    frames = [analyse_frame(images[f]) for f in order]
+    seen = np.arange(len(order))
+    pixels = views.project(point[None])[:, 0]
+    evidence = np.array([frames[k].sample(pixels[k][None])[0] for k in seen])
+    track = Track(point, seen, pixels, evidence, np.zeros(len(seen)), 20.0, True)
+    ratio = {name: copy_evidence_ratio(views, frames, track, 5, 1.5, known=known)
+             for name, known in (("none", None), ("other", other[None]),
+                                 ("itself", point[None]), ("elsewhere", TRUE_POINTS[:1]))}
+    # Measured: 1.62 (the second flaw is the brighter in these views), 0 once it is known.
+    assert ratio["none"] > 1.0
+    assert ratio["other"] == 0.0
+    assert ratio["itself"] == ratio["elsewhere"] == ratio["none"]  # no copy lies there

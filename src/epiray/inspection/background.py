@@ -33,13 +33,18 @@ Gaussian misalignment whose median absolute value is the one measured. Measured:
 views are off by 0.18-0.35 px (median 0.26), so they keep the full pixel nearly everywhere;
 the simulated wheel's by 0.08-0.20 px, which is mostly the noise's share, and they get about
 half a pixel.
+
+The copies hold the part's flaws too: a copy view that shows a flaw puts it, bright, into
+the reference of every view it is a copy for, where it hides whatever lies at the flaw's
+symmetric place. Once the flaws are found, :func:`without_flaws` makes the references again
+from copies out of which their images are taken, through the same maps.
 """
 
 from __future__ import annotations
 
 import threading
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import cv2
@@ -90,6 +95,12 @@ class SymmetricBackground:
         steep pixels to tell).
     tolerance_px : float
         The misalignment the reference tolerates, px (the dilation where it is not known).
+    maps : list of ndarray, float32, (Gy, Gx, 2)
+        Per copy, where the view's pixels of a grid every ``grid_px`` lie in the copy view,
+        px: the aligned map, kept so that the reference can be made again from other
+        images of the copies (:func:`without_flaws`).
+    grid_px : int
+        The spacing of that grid, px.
     """
 
     valid: np.ndarray
@@ -98,6 +109,8 @@ class SymmetricBackground:
     mean_log_image: np.ndarray
     misalignment_px: float = float("nan")
     tolerance_px: float = 1.0
+    maps: list = field(default_factory=list)
+    grid_px: int = 16
 
 
 def misalignment_px(log_image: np.ndarray, mean_reference: np.ndarray, mask: np.ndarray
@@ -249,6 +262,46 @@ def _flow_at(grey_half: np.ndarray, copy_half: np.ndarray, coarse: np.ndarray,
     return sampled * np.minimum(1.0, align_px / np.maximum(norm, 1e-6))
 
 
+def _sources(log_images: Sequence[np.ndarray], masks: Sequence[np.ndarray]
+             ) -> list[np.ndarray]:
+    """The log images as copies: NaN off the casting (a copy pixel counts only where the
+    copy view shows casting material there), float32 (H, W) each."""
+    return [np.where(m, im, np.float32(np.nan)).astype(np.float32)
+            for im, m in zip(log_images, masks, strict=True)]
+
+
+def _warp(source: np.ndarray, coarse: np.ndarray, grid_px: int) -> np.ndarray:
+    """A copy's source resampled onto the view's pixels through its map (H, W), NaN where
+    the copy shows no casting."""
+    xy = _expand(coarse, source.shape, grid_px)
+    return cv2.remap(source, xy[..., 0], xy[..., 1], cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+
+
+def _difference(log_image: np.ndarray, warped: Sequence[np.ndarray], dilation_px: int,
+                tolerance_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """A view's reference from its warped copies, as its valid pixels and its difference
+    to the view (:class:`SymmetricBackground`)."""
+    size = 2 * int(dilation_px) + 1
+    kernel = np.ones((size, size), np.uint8)
+    reference = np.full(log_image.shape, _NONE, np.float32)
+    brightest = np.full(log_image.shape, _NONE, np.float32)
+    for copy in warped:
+        copy = np.where(np.isnan(copy), _NONE, copy)  # off the copy's casting: never the max
+        reference = np.maximum(reference, cv2.dilate(copy, kernel))
+        brightest = np.maximum(brightest, copy)
+    if tolerance_px < dilation_px:
+        # The brightest copy raised that fraction of the way to its dilation (the dilation
+        # alone where the copy's own casting ends within the square).
+        share = np.float32(tolerance_px / dilation_px)
+        reference = np.where(brightest > _NONE / 2,
+                             brightest + share * (reference - brightest), reference)
+    valid = reference > _NONE / 2
+    difference = np.where(valid, log_image - reference,
+                          np.float32(0.0)).astype(np.float32, copy=False)
+    return valid, difference
+
+
 def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.ndarray],
                           poses: Sequence[Pose], model: ProjectionModel, order: int, *,
                           max_offset_deg: float, plane_z_mm: float, dilation_px: int = 1,
@@ -303,11 +356,7 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
     if order < 2:
         return [None] * len(poses)
     shape = np.shape(log_images[0])
-    size = 2 * int(dilation_px) + 1
-    kernel = np.ones((size, size), np.uint8)
-    # A copy pixel counts only where the copy view shows casting material there.
-    sources = [np.where(m, im, np.float32(np.nan)).astype(np.float32)
-               for im, m in zip(log_images, masks, strict=True)]
+    sources = _sources(log_images, masks)
     # 8-bit versions for the optical flow, all on one scale (brightness constancy).
     low = min(float(im.min()) for im in log_images)
     high = max(float(im.max()) for im in log_images)
@@ -319,9 +368,7 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
     def background_of(v: int, copies: list) -> SymmetricBackground | None:
         if not copies:
             return None
-        reference = np.full(shape, _NONE, np.float32)
-        brightest = np.full(shape, _NONE, np.float32)
-        total, count = np.zeros(shape, np.float32), np.zeros(shape, np.float32)
+        maps, warped = [], []
         for c, step, _ in copies:
             mapped = _plane_map(model, poses[v], poses[c], step, order, pixels, plane_z_mm)
             if align_px > 0:  # pixel x of the view shows what x + flow(x) shows in the copy
@@ -329,31 +376,76 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
                                 grid_px, align_px, smooth_px)
                 mapped = _plane_map(model, poses[v], poses[c], step, order, pixels + flow,
                                     plane_z_mm)
-            xy = _expand(mapped.reshape(*grid_shape, 2), shape, grid_px)
-            warped = cv2.remap(sources[c], xy[..., 0], xy[..., 1], cv2.INTER_LINEAR,
-                               borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
-            covered = ~np.isnan(warped)
-            total += np.where(covered, warped, np.float32(0.0))
-            count += covered
-            # NaN (off the copy's casting) must not win the max.
-            warped[~covered] = _NONE
-            reference = np.maximum(reference, cv2.dilate(warped, kernel))
-            brightest = np.maximum(brightest, warped)
+            maps.append(mapped.reshape(*grid_shape, 2))
+            warped.append(_warp(sources[c], maps[-1], grid_px))
+        covered = [~np.isnan(w) for w in warped]
+        total = sum(np.where(cov, w, np.float32(0.0))
+                    for w, cov in zip(warped, covered, strict=True))
+        count = sum(cov.astype(np.float32) for cov in covered)
         mean = np.divide(total, count, out=np.full(shape, np.nan, np.float32), where=count > 0)
         off = misalignment_px(log_images[v], mean, masks[v])
         tolerance = float(dilation_px)
         if tolerance_factor > 0 and np.isfinite(off):
             tolerance = min(tolerance, tolerance_factor * off)
-        if tolerance < dilation_px:
-            # The brightest copy raised that fraction of the way to its dilation (the
-            # dilation alone where the copy's own casting ends within the square).
-            share = np.float32(tolerance / dilation_px)
-            reference = np.where(brightest > _NONE / 2,
-                                 brightest + share * (reference - brightest), reference)
-        valid = reference > _NONE / 2
-        difference = np.where(valid, log_images[v] - reference,
-                              np.float32(0.0)).astype(np.float32, copy=False)
-        return SymmetricBackground(valid, copies, difference, mean, off, tolerance)
+        valid, difference = _difference(log_images[v], warped, dilation_px, tolerance)
+        return SymmetricBackground(valid, copies, difference, mean, off, tolerance, maps,
+                                   grid_px)
 
     copies_of = copy_views(poses, order, max_offset_deg)
     return thread_map(background_of, range(len(copies_of)), copies_of, threads=threads)
+
+
+def without_flaws(backgrounds: Sequence[SymmetricBackground | None],
+                  log_images: Sequence[np.ndarray], masks: Sequence[np.ndarray],
+                  flaw_images: dict[int, list], dilation_px: int = 1, *,
+                  threads: int | None = None) -> list[SymmetricBackground | None]:
+    """The references made again from copies out of which known flaws' images are taken.
+
+    A copy view that shows a flaw puts its image, bright, into the reference of every view
+    it is a copy for: there it is dark in the difference, a ghost, at the flaw's point turned
+    back by the symmetry step, and it covers whatever that view shows at that place. Once the
+    flaws are known, their images are subtracted from the copies and the references of the
+    views they are copies for are made again through the same maps
+    (:attr:`SymmetricBackground.maps`), with the same tolerance. The views' own images are
+    not changed: a flaw stays as bright in its own view's difference as it was.
+
+    Parameters
+    ----------
+    backgrounds : sequence of SymmetricBackground or None
+        Per view, from :func:`symmetric_backgrounds`.
+    log_images, masks : sequence of ndarray (H, W)
+        The views' log images and casting masks they were made from.
+    flaw_images : dict int -> list of (int, int, ndarray)
+        Per view index, the flaws' images in it: ``(row, column, image)`` of each window's
+        top-left pixel and its image (h, w), log units, to subtract.
+    dilation_px : int
+        As given to :func:`symmetric_backgrounds`.
+    threads : int, optional
+        Threads over the views; the result does not depend on it.
+
+    Returns
+    -------
+    list of SymmetricBackground or None
+        The backgrounds, those with a copy among the views of ``flaw_images`` with a new
+        ``difference`` (the rest, the mean of the copies included, as they were).
+    """
+    sources = _sources(log_images, masks)  # new arrays: ours to write
+    cleaned = {k for k, windows in flaw_images.items() if windows}
+    for k in cleaned:
+        for row, column, image in flaw_images[k]:
+            h, w = image.shape
+            sources[k][row:row + h, column:column + w] -= image.astype(np.float32)
+    if not cleaned:
+        return list(backgrounds)
+
+    def again(v: int, background: SymmetricBackground | None) -> SymmetricBackground | None:
+        if background is None or not any(c in cleaned for c, _, _ in background.copies):
+            return background
+        warped = [_warp(sources[c], coarse, background.grid_px)
+                  for (c, _, _), coarse in zip(background.copies, background.maps,
+                                                strict=True)]
+        valid, difference = _difference(log_images[v], warped, dilation_px,
+                                        background.tolerance_px)
+        return replace(background, valid=valid, difference=difference)
+
+    return thread_map(again, range(len(backgrounds)), backgrounds, threads=threads)

@@ -55,6 +55,9 @@ class Flaw:
         without flaw-free references, or where fewer than three views gave a width.
     size_spread_mm : float
         Half the interquartile range of that diameter over the views, mm.
+    appearance : AppearanceFit or None
+        The appearance its point was registered on, where it was accepted
+        (``params.appearance_point``): its image in any view.
     """
 
     id: int
@@ -69,6 +72,7 @@ class Flaw:
     predicted_boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     size_mm: float = float("nan")
     size_spread_mm: float = float("nan")
+    appearance: AppearanceFit | None = field(default=None, repr=False)
 
 
 def merge_tracks(tracks: Sequence[Track], merge_px: float) -> list[list[int]]:
@@ -223,6 +227,7 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
     for index, group in enumerate(groups):
         members, views, pixels, boxes = group.members, group.views, group.pixels, group.boxes
         position, residuals = group.position, group.residuals
+        appearance = None
         if fit_appearance:
             # the flaw's image with a margin for the background around it
             radius = float(np.median(np.ptp(boxes.reshape(-1, 2, 2), axis=1).max(
@@ -236,7 +241,7 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
                 if copies is not None and params.symmetry_order > 1:
                     _subtract_ghosts(references, private, viewset, fit, copies,
                                      params.symmetry_order)
-                position = fit.position
+                position, appearance = fit.position, fit
                 pixels = pixels.copy()
                 pixels[np.searchsorted(views, fit.views)] = fit.pixels
                 residuals = np.linalg.norm(viewset.project(position[None], views)[:, 0]
@@ -244,7 +249,8 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
         rms = float(np.sqrt(np.nanmean(residuals ** 2)))
         flaw = Flaw(0, position, [order[k] for k in views], pixels, boxes, rms,
                     max(t.score for t in members), viewset.position_sigma(views, position,
-                                                                          residuals))
+                                                                          residuals),
+                    appearance=appearance)
         # The width's first guess: the members' scale, or a Gaussian of the detections'
         # half-contrast radius (1.18 widths), whichever is larger.
         start = max(float(np.median([t.features.get("scale", params.fit_sigma_px)
@@ -384,37 +390,93 @@ def _subtract_ghosts(references: list, private: set[int], viewset: ViewSet,
     point = fit.template_centre
     shape = next(r.shape for r in references if r is not None)
     seen = viewset.project(point[None])[:, 0]  # (V, 2): where each view shows the flaw
-    visible = (np.isfinite(seen).all(axis=1) & (seen[:, 0] >= 0) & (seen[:, 0] < shape[1])
-               & (seen[:, 1] >= 0) & (seen[:, 1] < shape[0]))
+    visible = _inside(seen, shape)
     steps = sorted({step for view_copies in copies if view_copies for _, step, _ in view_copies})
-    everywhere = np.arange(len(copies))
     at, scale = {}, {}  # per step: the ghost's pixel in every view (V, 2), its px per mm (V,)
     for step, ghost in zip(steps, symmetric_copies(point, order, steps=[-s for s in steps]),
                            strict=True):
-        at[step], jac = viewset.project_with_jacobian(ghost, everywhere)
-        scale[step] = np.abs(jac.reshape(-1, 2, 3)[:, :, :2]).sum(axis=2).max(axis=1)
+        at[step], scale[step] = _seen_with_scale(viewset, ghost)
     for k, view_copies in enumerate(copies):
         if not view_copies or references[k] is None:
             continue
         for c, step, _ in view_copies:
-            ghost_x, ghost_y = at[step][k]
-            if not (visible[c] and np.isfinite([ghost_x, ghost_y, scale[step][k]]).all()):
+            if not visible[c]:
                 continue
-            # the template's half side, px (the view's px per mm, at most)
-            reach = int(np.ceil(fit.radius_mm * scale[step][k])) + 1
-            x0, x1 = max(int(ghost_x) - reach, 0), min(int(ghost_x) + reach + 2, shape[1])
-            y0, y1 = max(int(ghost_y) - reach, 0), min(int(ghost_y) + reach + 2, shape[0])
-            if x0 >= x1 or y0 >= y1:
+            window = _rendered(viewset, fit, k, at[step][k], scale[step][k],
+                               2.0 * np.pi * step / order, shape)
+            if window is None:
                 continue
-            yy, xx = np.mgrid[y0:y1, x0:x1]
-            image = fit.render(viewset, k, np.column_stack([xx.ravel(), yy.ravel()]),
-                               2.0 * np.pi * step / order).reshape(xx.shape)
+            row, column, image = window
             if k not in private:
                 references[k] = references[k].copy()
                 private.add(k)
             # every copy covers the flaw's image here, as a rule: the mean is over all
-            references[k][y0:y1, x0:x1] -= (image / len(view_copies)).astype(
-                references[k].dtype)
+            references[k][row:row + image.shape[0], column:column + image.shape[1]] -= (
+                image / len(view_copies)).astype(references[k].dtype)
+
+
+def flaw_images(viewset: ViewSet, flaws: Sequence[Flaw], shape: tuple[int, int]
+                ) -> dict[int, list[tuple[int, int, np.ndarray]]]:
+    """The flaws' images in every view that shows them, rendered from their appearance.
+
+    Parameters
+    ----------
+    viewset : ViewSet
+    flaws : sequence of Flaw
+        Those without an accepted appearance (:attr:`Flaw.appearance`) are left out.
+    shape : tuple of int
+        The images' (H, W).
+
+    Returns
+    -------
+    dict int -> list of (int, int, ndarray)
+        Per view index, ``(row, column, image)``: each flaw's window there, by its top-left
+        pixel, and its image (h, w) in log units
+        (:func:`~epiray.inspection.potential.log_grey`), bright positive; views where none
+        is seen are left out.
+    """
+    windows: dict[int, list] = {}
+    for flaw in flaws:
+        fit = flaw.appearance
+        if fit is None:
+            continue
+        at, scale = _seen_with_scale(viewset, fit.template_centre)
+        for k in np.flatnonzero(_inside(at, shape)):
+            window = _rendered(viewset, fit, int(k), at[k], scale[k], 0.0, shape)
+            if window is not None:
+                windows.setdefault(int(k), []).append(window)
+    return windows
+
+
+def _inside(pixels: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Which pixels (N, 2) are finite and inside an image of ``shape`` (H, W), (N,)."""
+    return (np.isfinite(pixels).all(axis=1) & (pixels[:, 0] >= 0) & (pixels[:, 0] < shape[1])
+            & (pixels[:, 1] >= 0) & (pixels[:, 1] < shape[0]))
+
+
+def _seen_with_scale(viewset: ViewSet, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A point's pixel in every view (V, 2) and the most px a mm across the beam moves it
+    there (V,)."""
+    at, jac = viewset.project_with_jacobian(point, np.arange(len(viewset)))
+    return at, np.abs(jac.reshape(-1, 2, 3)[:, :, :2]).sum(axis=2).max(axis=1)
+
+
+def _rendered(viewset: ViewSet, fit: AppearanceFit, view: int, centre: np.ndarray,
+              px_per_mm: float, turn_rad: float, shape: tuple[int, int]
+              ) -> tuple[int, int, np.ndarray] | None:
+    """An appearance's image in a view, turned by ``turn_rad`` about the casting's axis,
+    over the window its template covers about ``centre`` (px): ``(row, column, image)``, or
+    None off the image."""
+    if not np.isfinite([*centre, px_per_mm]).all():
+        return None
+    reach = int(np.ceil(fit.radius_mm * px_per_mm)) + 1  # the template's half side, px
+    x0, x1 = max(int(centre[0]) - reach, 0), min(int(centre[0]) + reach + 2, shape[1])
+    y0, y1 = max(int(centre[1]) - reach, 0), min(int(centre[1]) + reach + 2, shape[0])
+    if x0 >= x1 or y0 >= y1:
+        return None
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    image = fit.render(viewset, view, np.column_stack([xx.ravel(), yy.ravel()]), turn_rad)
+    return y0, x0, image.reshape(xx.shape)
 
 
 def _predict_gaps(viewset: ViewSet, evidence: Sequence[FrameEvidence], order: Sequence[int],

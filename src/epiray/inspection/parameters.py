@@ -23,8 +23,11 @@ those seeds and measured on 90-97, generated before; ``weak_max_views`` was set 
 C0001's even frames with the symmetry declared, checked on all of those seeds and measured
 on 100-107, generated before it; ``background_tolerance_factor`` was derived rather than
 chosen (three standard deviations), written on the rim pores of those seeds and measured
-on 110-117, generated before it (see ``docs/inspection.md``, ``benchmarks/inspection.py``
-and the notes of issue 5).
+on 110-117, generated before it; ``clean_references``, a switch without a number, was
+written on two superimposed misses at another flaw's symmetric place (seeds 11 and 83) and
+a pore placed under the ghost of C0001's largest flaw, and measured on all the seeds of the
+benchmark and on 120-135 (see ``docs/inspection.md``, ``benchmarks/inspection.py`` and the
+notes of issue 5).
 """
 
 from __future__ import annotations
@@ -213,6 +216,15 @@ class InspectionParameters:
         (0.26 px) keep the whole pixel nearly everywhere, the simulated wheel's (0.11 px)
         get about half of it; on the 104 synthetic series 583 flaws instead of 574, 10
         false instead of 3 (docs/inspection.md, section 2).
+    clean_references : bool
+        With references from copy views and flaws found whose appearance was accepted
+        (``appearance_point``): the potential flaws are found, matched and tracked once
+        more, against references made again from copies out of which those flaws' images
+        are taken (:func:`~epiray.inspection.background.without_flaws`). A copy view that
+        shows a flaw puts it, bright, into the references of the views it is a copy for,
+        and there it covers whatever lies at the flaw's symmetric place: another flaw at
+        that place can be missed. About doubles the time of the stages after the
+        references (C0001 with ``symmetry_order`` 5: 8.2 s instead of 4.3).
     background_align_px : float
         Largest correction of a copy's pixel map by the smoothed optical flow to the view, px
         (0: none). A real part is not exactly symmetric about the manipulator's axis.
@@ -325,6 +337,7 @@ class InspectionParameters:
     background_dilation_px: int = 1
     background_tolerance_factor: float = 4.45
     background_align_px: float = 4.0
+    clean_references: bool = True
     background_sigmas_px: tuple = (1.5, 2.5, 4.0, 6.0, 9.0)
     background_local_clip: float = 3.0
     ghost_px: float = 16.0

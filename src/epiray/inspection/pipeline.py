@@ -10,10 +10,10 @@ import numpy as np
 
 from ..geometry.model import ProjectionModel
 from ..geometry.pose import Pose
-from .background import SymmetricBackground, symmetric_backgrounds
+from .background import SymmetricBackground, symmetric_backgrounds, without_flaws
 from .concurrency import thread_map
 from .features import boxes_around, region_features
-from .flaws import collect_flaws
+from .flaws import collect_flaws, flaw_images
 from .matching import match_pairs, pairing_angle, rotation_angles
 from .parameters import InspectionParameters
 from .potential import LOG_UNITS, FrameEvidence, analyse_frame, casting_mask, log_grey
@@ -42,9 +42,11 @@ class InspectionResult:
     tracks : list of Track
         Every refined track, accepted or rejected (diagnostics).
     evidence : dict frame -> FrameEvidence
-        The single-view analysis (kept for the report).
+        The single-view analysis (kept for the report); where the references were made
+        again without the flaws found (``params.clean_references``), the one against them.
     timings : dict
-        Seconds per stage.
+        Seconds per stage; ``without_flaws`` is all of the second pass against references
+        made without the flaws found, where there was one.
     messages : list of str
         Notes for the user (views without a symmetric copy, a widened pairing angle,
         skipped frames).
@@ -267,7 +269,6 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
     single_features = {f: feats for f, (_, _, feats) in zip(order, analysed, strict=True)}
     timings["potential_flaws"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
     angles = rotation_angles(pose_list)
     widened = pairing_angle(angles, params.pair_angle_deg)
     if widened > params.pair_angle_deg:  # recorded as used, and said
@@ -276,6 +277,48 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
                         f"flaws are paired up to {widened:.1f} deg, and fewer views per "
                         "flaw mean fewer found and more false")
         params = replace(params, pair_angle_deg=widened)
+    views = ViewSet(model, pose_list)
+    found = _track_and_collect(views, order, images, volume, params, evidence, backgrounds,
+                               logs, masks, timings)
+    if (with_reference and params.clean_references
+            and any(flaw.appearance is not None for flaw in found[0])):
+        # Again, against references made without the flaws found: where a copy view shows
+        # one, its ghost covers whatever the views it is a copy for show at its place.
+        t0 = time.perf_counter()
+        backgrounds = without_flaws(backgrounds, logs, masks,
+                                    flaw_images(views, found[0], evidence[0].shape),
+                                    params.background_dilation_px, threads=threads)
+        # Each frame on the scale it had (its normalisers and evidence table): only what
+        # is near the ghosts changes, not every borderline detection a little.
+        evidence = thread_map(
+            lambda image, background, log, mask, before: analyse_frame(
+                image, params, background, log_image=log, mask=mask, like=before),
+            frame_images, backgrounds, logs, masks, evidence, threads=threads)
+        found = _track_and_collect(views, order, images, volume, params, evidence,
+                                   backgrounds, logs, masks, {},
+                                   np.array([flaw.position_mm for flaw in found[0]]))
+        timings["without_flaws"] = time.perf_counter() - t0
+    flaws, detections, owner, predicted, tracks, hypotheses = found
+    return InspectionResult(order, flaws, detections, owner, single, tracks,
+                            dict(zip(order, evidence, strict=True)), timings, messages, params,
+                            hypotheses, single_features, predicted, alignment)
+
+
+def _track_and_collect(views: ViewSet, order: Sequence[int], images: Mapping[int, np.ndarray],
+                       volume, params: InspectionParameters, evidence: list[FrameEvidence],
+                       backgrounds: Sequence[SymmetricBackground | None],
+                       logs: Sequence[np.ndarray], masks: Sequence[np.ndarray],
+                       timings: dict[str, float], known_flaws: np.ndarray | None = None
+                       ) -> tuple:
+    """The potential flaws matched, tracked and verified, and the flaws collected from the
+    accepted tracks (:func:`inspect_sequence`'s stages after the first two; seconds in
+    ``timings``): ``(flaws, detections, flaw_of, predicted, tracks, hypotheses)``.
+    ``known_flaws`` (K, 3), mm: the points of the flaws found before, for the structure test
+    (:func:`~epiray.inspection.tracking.track_flaws`)."""
+    t0 = time.perf_counter()
+    pose_list, model = views.poses, views.model
+    frame_images = [images[f] for f in order]
+    angles = rotation_angles(pose_list)
     seeds = [ev.peaks[: params.seeds_per_frame] for ev in evidence]
     hyp = match_pairs(model, pose_list, seeds, volume, pair_angle_deg=params.pair_angle_deg,
                       tolerance_px=params.epipolar_tolerance_px,
@@ -283,7 +326,7 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
     timings["matching"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    views = ViewSet(model, pose_list)
+    with_reference = any(bg is not None for bg in backgrounds)
     scores = score_hypotheses(views, evidence, hyp, angles, params)
     # Centres are fitted to the positive part of the difference to the flaw-free reference
     # where there is one: no edge of the part pulls them there, nor the dark seams that a
@@ -294,13 +337,13 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
     tracks = track_flaws(views, evidence, hyp, scores, angles, volume, params, fit_images,
                          with_references=with_reference,
                          raw_images=frame_images, mean_references=references,
-                         log_images=logs, backgrounds=backgrounds)
+                         log_images=logs, backgrounds=backgrounds, known_flaws=known_flaws)
     timings["tracking"] = time.perf_counter() - t0
 
-    flaws, detections, owner, predicted = collect_flaws(
+    t0 = time.perf_counter()
+    collected = collect_flaws(
         model, pose_list, order, images, tracks, evidence, params,
         references if with_reference else None, logs, masks,
         [None if bg is None else bg.copies for bg in backgrounds])
-    return InspectionResult(order, flaws, detections, owner, single, tracks,
-                            dict(zip(order, evidence, strict=True)), timings, messages, params,
-                            len(hyp), single_features, predicted, alignment)
+    timings["collect_flaws"] = time.perf_counter() - t0
+    return (*collected, tracks, len(hyp))

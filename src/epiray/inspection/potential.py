@@ -153,6 +153,10 @@ class FrameEvidence:
     peaks : ndarray, (K, 2)
         Local maxima ``(x, y)`` in the mask, strongest first, px.
     peak_evidence : ndarray, (K,)
+    normalisers : tuple of (float, float)
+        Per scale of the response, the floor (the casting's mean raw response) and the
+        quantile it was divided by (1 where none): with ``levels``, what
+        :func:`analyse_frame` takes from the frame as a whole (its ``like``).
     """
 
     mask: np.ndarray
@@ -161,6 +165,7 @@ class FrameEvidence:
     levels: np.ndarray
     peaks: np.ndarray
     peak_evidence: np.ndarray
+    normalisers: tuple = ()
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -265,8 +270,8 @@ def evidence_levels(samples: np.ndarray, *, extrapolate: bool = False) -> np.nda
 
 def analyse_frame(image: np.ndarray, params: InspectionParameters | None = None,
                   background: SymmetricBackground | None = None, *,
-                  log_image: np.ndarray | None = None, mask: np.ndarray | None = None
-                  ) -> FrameEvidence:
+                  log_image: np.ndarray | None = None, mask: np.ndarray | None = None,
+                  like: FrameEvidence | None = None) -> FrameEvidence:
     """Mask, response, evidence table and local maxima of one image.
 
     Parameters
@@ -278,6 +283,11 @@ def analyse_frame(image: np.ndarray, params: InspectionParameters | None = None,
         then that of the image's difference to it, on the pixels it covers.
     log_image, mask : ndarray, optional
         :func:`log_grey` and :func:`casting_mask` of the image, when already computed.
+    like : FrameEvidence, optional
+        The frame analysed before (with the same parameters and scales) against a
+        reference that differed in places: its normalisers and evidence table are kept,
+        so that the response and the evidence change only near where the difference did
+        (each is otherwise taken over the whole casting, and moves a little everywhere).
 
     Returns
     -------
@@ -308,8 +318,12 @@ def analyse_frame(image: np.ndarray, params: InspectionParameters | None = None,
                                 np.ones((5, 5), np.uint8)).astype(bool)
     sigmas = params.sigmas_px if background is None else params.background_sigmas_px
     clip = 0.0 if background is None else params.background_local_clip
+    if like is not None and len(like.normalisers) != len(sigmas):
+        raise ValueError(f"the frame to analyse like was analysed at {len(like.normalisers)} "
+                         f"scales, these parameters ask for {len(sigmas)}")
     half = None
-    for sigma in sigmas:  # the best of a few scales: flaws differ in size
+    normalisers = []
+    for index, sigma in enumerate(sigmas):  # the best of a few scales: flaws differ in size
         if sigma >= HALF_RESOLUTION_SIGMA:
             # Large scales at half resolution, four times cheaper: the scale-normalised
             # measure is the same, and a blob that large is smooth over two pixels.
@@ -319,7 +333,10 @@ def analyse_frame(image: np.ndarray, params: InspectionParameters | None = None,
                              interpolation=cv2.INTER_LINEAR)
         else:
             raw = blob_response(image, sigma, log_image=log_image)
-        floor = float(raw[mask].mean()) if mask.any() else 1.0
+        if like is not None:
+            floor, q = like.normalisers[index]
+        else:
+            floor, q = (float(raw[mask].mean()) if mask.any() else 1.0), 1.0
         # The neighbourhood grows with the scale: a large flaw must not fill its own window.
         side = max(window, int(params.local_window_sigmas * sigma) | 1)
         offset = np.float32(params.response_floor * floor + 1e-6)
@@ -334,18 +351,22 @@ def analyse_frame(image: np.ndarray, params: InspectionParameters | None = None,
         if params.scale_quantile > 0 and mask.any():
             # Each scale in units of its own upper quantile over the casting: a large, faint
             # flaw competes with the large-scale noise, not with the fine-scale noise.
-            sub = normalised[mask][::7]
-            q = float(np.quantile(sub, params.scale_quantile)) if sub.size else 1.0
+            if like is None:
+                sub = normalised[mask][::7]
+                q = float(np.quantile(sub, params.scale_quantile)) if sub.size else 1.0
             normalised = normalised / np.float32(max(q, 1e-6))
+        normalisers.append((floor, q))
         response = normalised if response is None else np.maximum(response, normalised)
     response[~mask] = 0.0
     size = 2 * int(params.tolerance_px) + 1
     dilated = cv2.dilate(response, np.ones((size, size), np.uint8))
-    levels = evidence_levels(dilated[mask], extrapolate=background is not None)
+    levels = (evidence_levels(dilated[mask], extrapolate=background is not None)
+              if like is None else like.levels)
     peak_map = (response == cv2.dilate(response, np.ones((7, 7), np.uint8))) & mask
     peak_map &= response > 0
     ys, xs = np.nonzero(peak_map)
-    frame = FrameEvidence(mask, response, dilated, levels, np.zeros((0, 2)), np.zeros(0))
+    frame = FrameEvidence(mask, response, dilated, levels, np.zeros((0, 2)), np.zeros(0),
+                          tuple(normalisers))
     evidence = frame.evidence(response[ys, xs])
     keep = evidence >= params.seed_evidence
     order = np.argsort(-evidence[keep], kind="stable")

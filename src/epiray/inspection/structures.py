@@ -44,11 +44,32 @@ def symmetric_copies(point: np.ndarray, order: int, centre=(0.0, 0.0), steps=Non
 
 
 def copy_evidence_ratio(views: ViewSet, frames: Sequence[FrameEvidence], track, order: int,
-                        floor: float, centre=(0.0, 0.0), min_views: int = 5) -> float:
+                        floor: float, centre=(0.0, 0.0), min_views: int = 5,
+                        known: np.ndarray | None = None, radius_px: float = 16.0) -> float:
     """Largest ratio of a symmetric copy's mean excess evidence to the track's own.
 
     The copies are projected into every view of the sequence; only views where a copy falls
     inside the casting mask count (at least ``min_views`` of them, else the copy is ignored).
+    A copy at a flaw already known (its projections within ``radius_px`` of the flaw's,
+    median over the views) is ignored too: the evidence there is that flaw's, and a flaw may
+    lie at another's symmetric place; a structure repeats at its other copies as well.
+
+    Parameters
+    ----------
+    views : ViewSet
+    frames : sequence of FrameEvidence
+        Aligned with ``views``.
+    track : Track
+    order : int
+        The part's symmetry order.
+    floor : float
+        Evidence below this counts as none.
+    centre : tuple of float, optional
+        The symmetry axis (casting x, y), mm.
+    min_views : int
+    known : ndarray, (K, 3), optional
+        Points of flaws already found, mm.
+    radius_px : float
 
     Returns
     -------
@@ -59,11 +80,19 @@ def copy_evidence_ratio(views: ViewSet, frames: Sequence[FrameEvidence], track, 
     if own <= 0:
         return 0.0
     copies = symmetric_copies(track.position, order, centre)
-    evidence = evidence_in_casting(frames, views.project(copies))  # (F, C)
+    projected = views.project(copies)  # (F, C, 2)
+    evidence = evidence_in_casting(frames, projected)  # (F, C)
     inside = np.isfinite(evidence)
     total = np.where(inside, np.maximum(evidence - floor, 0.0), 0.0).sum(axis=0)
     seen = inside.sum(axis=0)
     visible = seen >= min_views
+    if known is not None and len(known):
+        at = views.project(np.asarray(known, dtype=np.float64).reshape(-1, 3))  # (F, K, 2)
+        distance = np.linalg.norm(projected[:, :, None] - at[:, None], axis=3)  # (F, C, K)
+        with warnings.catch_warnings():  # pairs never both seen stay NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            median = np.nanmedian(distance, axis=0)
+        visible &= ~(median < radius_px).any(axis=1)
     return float((total[visible] / seen[visible]).max() / own) if visible.any() else 0.0
 
 

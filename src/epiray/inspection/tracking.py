@@ -348,7 +348,8 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
                 raw_images: Sequence[np.ndarray] | None = None,
                 mean_references: Sequence[np.ndarray | None] | None = None,
                 log_images: Sequence[np.ndarray] | None = None,
-                backgrounds: Sequence | None = None) -> list[Track]:
+                backgrounds: Sequence | None = None,
+                known_flaws: np.ndarray | None = None) -> list[Track]:
     """Greedy refinement of the hypotheses, strongest first, with duplicate suppression.
 
     Accepted tracks get final sub-pixel centres (a Gaussian-on-a-plane fit to the image when
@@ -368,7 +369,9 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
     :func:`~epiray.inspection.potential.log_grey`) and ``backgrounds`` (every view's
     :class:`~epiray.inspection.background.SymmetricBackground` or None), a track at a
     stronger flaw's symmetric place that keeps its contrast against the copies free of that
-    flaw (:func:`~epiray.inspection.structures.contrast_beside_copies`) is no ghost.
+    flaw (:func:`~epiray.inspection.structures.contrast_beside_copies`) is no ghost. A
+    track's symmetric copy at one of ``known_flaws`` (points, mm) does not make it a
+    structure.
 
     Returns
     -------
@@ -393,5 +396,5 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
             alive = alive[near > params.duplicate_px]
     verify_tracks(views, frames, tracks, params, images, with_references=with_references,
                   raw_images=raw_images, mean_references=mean_references,
-                  log_images=log_images, backgrounds=backgrounds)
+                  log_images=log_images, backgrounds=backgrounds, known_flaws=known_flaws)
     return tracks

@@ -44,7 +44,8 @@ def verify_tracks(views: ViewSet, frames: Sequence[FrameEvidence], tracks: Seque
                   raw_images: Sequence[np.ndarray] | None = None,
                   mean_references: Sequence[np.ndarray | None] | None = None,
                   log_images: Sequence[np.ndarray] | None = None,
-                  backgrounds: Sequence | None = None) -> None:
+                  backgrounds: Sequence | None = None,
+                  known_flaws: np.ndarray | None = None) -> None:
     """Verify the accepted tracks in place (steps 1-5 of this module); rejected ones get
     ``accepted = False`` and their ``reason``.
 
@@ -68,12 +69,16 @@ def verify_tracks(views: ViewSet, frames: Sequence[FrameEvidence], tracks: Seque
         Every view's :func:`~epiray.inspection.potential.log_grey` and its
         :class:`~epiray.inspection.background.SymmetricBackground` (or None), for the ghost
         test's copies.
+    known_flaws : ndarray, (K, 3), optional
+        Points of flaws found before (mm): a symmetric copy at one of them does not make a
+        track a structure (:func:`~epiray.inspection.structures.copy_evidence_ratio`).
     """
     if params.symmetry_order > 1:  # regular structures of a symmetric part
         for track in tracks:
             if track.accepted:
                 ratio = copy_evidence_ratio(views, frames, track, params.symmetry_order,
-                                            params.evidence_floor)
+                                            params.evidence_floor, known=known_flaws,
+                                            radius_px=params.ghost_px)
                 if ratio >= params.symmetry_ratio:
                     track.accepted = False
                     track.reason = (f"repeats every {360 / params.symmetry_order:.0f} deg "

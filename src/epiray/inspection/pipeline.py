@@ -200,6 +200,10 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
                      *, threads: int | None = None) -> InspectionResult:
     """Find the flaws of a casting in an X-ray sequence.
 
+    With references from the part's symmetry (``params.symmetry_order``), the flaws found
+    are then taken out of the copy views, and the potential flaws are found, matched and
+    tracked once more against the references made again (``params.clean_references``).
+
     Parameters
     ----------
     images : mapping frame -> ndarray (H, W)

@@ -101,6 +101,8 @@ class SymmetricBackground:
         images of the copies (:func:`without_flaws`).
     grid_px : int
         The spacing of that grid, px.
+    dilation_px : int
+        The half-side of the square each copy was grey-dilated over, px.
     """
 
     valid: np.ndarray
@@ -111,6 +113,7 @@ class SymmetricBackground:
     tolerance_px: float = 1.0
     maps: list = field(default_factory=list)
     grid_px: int = 16
+    dilation_px: int = 1
 
 
 def misalignment_px(log_image: np.ndarray, mean_reference: np.ndarray, mask: np.ndarray
@@ -389,7 +392,7 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
             tolerance = min(tolerance, tolerance_factor * off)
         valid, difference = _difference(log_images[v], warped, dilation_px, tolerance)
         return SymmetricBackground(valid, copies, difference, mean, off, tolerance, maps,
-                                   grid_px)
+                                   grid_px, int(dilation_px))
 
     copies_of = copy_views(poses, order, max_offset_deg)
     return thread_map(background_of, range(len(copies_of)), copies_of, threads=threads)
@@ -397,8 +400,8 @@ def symmetric_backgrounds(log_images: Sequence[np.ndarray], masks: Sequence[np.n
 
 def without_flaws(backgrounds: Sequence[SymmetricBackground | None],
                   log_images: Sequence[np.ndarray], masks: Sequence[np.ndarray],
-                  flaw_images: dict[int, list], dilation_px: int = 1, *,
-                  threads: int | None = None) -> list[SymmetricBackground | None]:
+                  flaw_images: dict[int, list], *, threads: int | None = None
+                  ) -> list[SymmetricBackground | None]:
     """The references made again from copies out of which known flaws' images are taken.
 
     A copy view that shows a flaw puts its image, bright, into the reference of every view
@@ -406,8 +409,8 @@ def without_flaws(backgrounds: Sequence[SymmetricBackground | None],
     back by the symmetry step, and it covers whatever that view shows at that place. Once the
     flaws are known, their images are subtracted from the copies and the references of the
     views they are copies for are made again through the same maps
-    (:attr:`SymmetricBackground.maps`), with the same tolerance. The views' own images are
-    not changed: a flaw stays as bright in its own view's difference as it was.
+    (:attr:`SymmetricBackground.maps`), with the same dilation and tolerance. The views' own
+    images are not changed: a flaw stays as bright in its own view's difference as it was.
 
     Parameters
     ----------
@@ -418,8 +421,6 @@ def without_flaws(backgrounds: Sequence[SymmetricBackground | None],
     flaw_images : dict int -> list of (int, int, ndarray)
         Per view index, the flaws' images in it: ``(row, column, image)`` of each window's
         top-left pixel and its image (h, w), log units, to subtract.
-    dilation_px : int
-        As given to :func:`symmetric_backgrounds`.
     threads : int, optional
         Threads over the views; the result does not depend on it.
 
@@ -444,7 +445,7 @@ def without_flaws(backgrounds: Sequence[SymmetricBackground | None],
         warped = [_warp(sources[c], coarse, background.grid_px)
                   for (c, _, _), coarse in zip(background.copies, background.maps,
                                                 strict=True)]
-        valid, difference = _difference(log_images[v], warped, dilation_px,
+        valid, difference = _difference(log_images[v], warped, background.dilation_px,
                                         background.tolerance_px)
         return replace(background, valid=valid, difference=difference)
 

@@ -284,14 +284,15 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
     views = ViewSet(model, pose_list)
     found = _track_and_collect(views, order, images, volume, params, evidence, backgrounds,
                                logs, masks, timings)
+    first_flaws = found[0]
     if (with_reference and params.clean_references
-            and any(flaw.appearance is not None for flaw in found[0])):
+            and any(flaw.appearance is not None for flaw in first_flaws)):
         # Again, against references made without the flaws found: where a copy view shows
         # one, its ghost covers whatever the views it is a copy for show at its place.
         t0 = time.perf_counter()
         backgrounds = without_flaws(backgrounds, logs, masks,
-                                    flaw_images(views, found[0], evidence[0].shape),
-                                    params.background_dilation_px, threads=threads)
+                                    flaw_images(views, first_flaws, evidence[0].shape),
+                                    threads=threads)
         # Each frame on the scale it had (its normalisers and evidence table): only what
         # is near the ghosts changes, not every borderline detection a little.
         evidence = thread_map(
@@ -300,7 +301,7 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
             frame_images, backgrounds, logs, masks, evidence, threads=threads)
         found = _track_and_collect(views, order, images, volume, params, evidence,
                                    backgrounds, logs, masks, {},
-                                   np.array([flaw.position_mm for flaw in found[0]]))
+                                   np.array([flaw.position_mm for flaw in first_flaws]))
         timings["without_flaws"] = time.perf_counter() - t0
     flaws, detections, owner, predicted, tracks, hypotheses = found
     return InspectionResult(order, flaws, detections, owner, single, tracks,

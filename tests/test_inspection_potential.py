@@ -9,6 +9,7 @@ from epiray.inspection.features import boxes_around, region_features
 from epiray.inspection.parameters import InspectionParameters
 from epiray.inspection.potential import (
     MAX_EVIDENCE,
+    _hypot,
     analyse_frame,
     blob_response,
     casting_mask,
@@ -47,6 +48,26 @@ def test_blob_response_peaks_on_blob_not_on_straight_edge():
     assert abs(peak[0] + 30 - 60) <= 1 and min(abs(peak[1] + 60 - 80), abs(peak[1] + 60 - 200)) <= 1
     # a straight step: one Hessian eigenvalue is ~0, the response ~0 along it
     assert r[115:126, 60:230].max() < 0.15 * r[60, 80]  # only the grey-level rounding
+
+
+def _at_offset(array, offset):
+    """A copy of ``array`` that starts ``offset`` bytes past a 64-byte boundary."""
+    buffer = np.empty(array.nbytes + 128, np.uint8)
+    start = (-buffer.ctypes.data) % 64 + offset
+    copy = buffer[start:start + array.nbytes].view(array.dtype).reshape(array.shape)
+    copy[...] = array
+    return copy
+
+
+def test_hessian_root_is_plain_ieee_arithmetic_wherever_the_arrays_lie():
+    # cv2.magnitude (OpenCV 5.1) differs from this at about a third of the pixels, and by
+    # where its output lies: the response of one frame changed from process to process.
+    rng = np.random.default_rng(7)
+    x, y = rng.normal(size=(2, 572, 768)).astype(np.float32)
+    expected = np.sqrt(x * x + y * y)  # numpy: each product, sum and root rounded once
+    for offset in range(0, 64, 4):
+        assert np.array_equal(_hypot(_at_offset(x, offset), _at_offset(y, 60 - offset)),
+                              expected)
 
 
 def test_potential_flaws_find_both_blobs_first():

@@ -101,6 +101,18 @@ def log_grey(image: np.ndarray) -> np.ndarray:
     return (LOG_UNITS * np.log1p(image.astype(np.float32) * scale)).astype(np.float32)
 
 
+def _hypot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``sqrt(x^2 + y^2)`` element by element, float32 (H, W), each step rounded as IEEE
+    arithmetic rounds it (the same bits as numpy's ``np.sqrt(x * x + y * y)``).
+
+    Not ``cv2.magnitude``: in OpenCV 5.1 its result depends on where its output lies in
+    memory (at some pixels the last bit changes with the output's offset from a 64-byte
+    boundary), so the same frame analysed in another process, with the heap laid out
+    otherwise, gave another response.
+    """
+    return cv2.sqrt(cv2.add(cv2.multiply(x, x), cv2.multiply(y, y)))
+
+
 def blob_response(image: np.ndarray, sigma: float = 2.0, *, log_image: np.ndarray | None = None
                   ) -> np.ndarray:
     """Hessian blob measure of bright blobs, ``max(0, -lambda_max) sigma^2`` of the log image.
@@ -131,7 +143,7 @@ def blob_response(image: np.ndarray, sigma: float = 2.0, *, log_image: np.ndarra
     dxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3, scale=s2)
     dyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3, scale=s2)
     dxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3, scale=s2)
-    root = cv2.magnitude(cv2.addWeighted(dxx, 0.5, dyy, -0.5, 0.0), dxy)
+    root = _hypot(cv2.addWeighted(dxx, 0.5, dyy, -0.5, 0.0), dxy)
     minus_lam_max = cv2.subtract(cv2.addWeighted(dxx, -0.5, dyy, -0.5, 0.0), root)
     return cv2.threshold(minus_lam_max, 0.0, 0.0, cv2.THRESH_TOZERO)[1]
 

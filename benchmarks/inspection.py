@@ -33,7 +33,11 @@ the tracks the inspection refused more than 10 mm from every flaw, the clutter a
 stand out of.
 
     ... --accuracy [--sup-seeds 0-3] [--sim-seeds 0-2] [--sup-blur PX] [--series-dir DIR]
-        [--pod-figure PNG]
+        [--pod-figure PNG] [--flaws-out FILE.jsonl]
+
+``--flaws-out`` writes a record per true flaw and per false flaw of every synthetic series;
+``benchmarks/compare_flaws.py`` then lists, flaw by flaw, what changed between two runs on
+the same kept series (a version of the code before a change and after it).
 
 ``docs/inspection.md`` gives the figures of every seed group, the first of them
 ``--sup-seeds 0-13,20-23,30-33 --sim-seeds 0-13,20-23,30-33`` (about 40 minutes, most of it
@@ -45,6 +49,7 @@ delete it to have it written again).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import sys
@@ -59,6 +64,7 @@ from epiray.inspection.concurrency import available_cores, thread_map
 from epiray.inspection.evaluation import FLAW_DISTANCE_MM, evaluate_series, size_errors
 from epiray.inspection.parameters import InspectionParameters
 from epiray.io import load_gdxray
+from epiray.io.atomic import write_text_atomic
 from epiray.io.flaws import KIND_PLURALS
 from epiray.io.results import results_to_dict
 from epiray.simulation.detector import Detector
@@ -104,8 +110,9 @@ def _synthetic_series(folder: Path) -> Path:
 
 
 def _flaw_figures(series, result, truth_positions):
-    """Flaw-level scores, the number of correct accepted flaws, whether each true flaw is
-    found (bool (F,)) and the accepted flaws' distances to the true ones (mm, (N, F))."""
+    """Flaw-level scores, whether each accepted flaw is correct (bool (N,)), whether each
+    true flaw is found (bool (F,)) and the accepted flaws' distances to the true ones (mm,
+    (N, F))."""
     from epiray.inspection.evaluation import box_matches, evaluate_flaws
 
     positions = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
@@ -113,11 +120,11 @@ def _flaw_figures(series, result, truth_positions):
     scores = evaluate_flaws(positions, truth)
     distance = np.linalg.norm(positions[:, None] - truth[None], axis=2)  # (flaws, truth)
     near = distance <= FLAW_DISTANCE_MM  # as evaluate_flaws
-    correct = 0  # near a true flaw, or following ground-truth boxes (real flaws of C0001)
-    for flaw, close in zip(result.flaws, near, strict=True):
+    correct = np.zeros(len(result.flaws), bool)  # near a true flaw, or following
+    for i, (flaw, close) in enumerate(zip(result.flaws, near, strict=True)):  # C0001's boxes
         hits = [box_matches(b[None], series.ground_truth(f)).any()
                 for f, b in zip(flaw.frames, flaw.boxes, strict=True)]
-        correct += bool(close.any() or np.mean(hits) >= 0.5)
+        correct[i] = bool(close.any() or np.mean(hits) >= 0.5)
     return scores, correct, near.any(axis=0), distance
 
 
@@ -142,7 +149,8 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
     b = evaluate_boxes(result.detections, truth, frames)
     text = f"{name:22s} boxes R {b.recall:.3f} P {b.precision:.3f}"
     if truth_positions is not None:
-        s, correct, found, distance = _flaw_figures(series, result, truth_positions)
+        s, is_correct, found, distance = _flaw_figures(series, result, truth_positions)
+        correct = int(is_correct.sum())
         e = np.array(s.errors_mm)
         text += (f" | flaws found {s.found}/{s.truth}, correct {correct}/{len(result.flaws)}"
                  f" | 3-D error mean {e.mean() if e.size else np.nan:.2f} max "
@@ -186,7 +194,50 @@ def _row(name, series, result, truth_positions=None, frames=None, total=None,
                 total.setdefault("clutter", []).extend(clutter)
             total.setdefault("uncertainty", []).extend(
                 _uncertainty(result, truth_positions, distance, kinds))
+            total.setdefault("flaw_rows", []).extend(
+                _flaw_rows(name, result, truth_positions, distance, is_correct, kinds, sizes,
+                           diameters, truth_views))
     print(text, flush=True)
+
+
+def _flaw_rows(name, result, truth_positions, distance, is_correct, kinds=None, sizes=None,
+               diameters=None, truth_views=None) -> list[dict]:
+    """One record per true flaw of a series (``name``), and one per accepted flaw that is
+    not correct, for ``--flaws-out``: what ``benchmarks/compare_flaws.py`` compares from
+    one version of the code to the next.
+
+    A true flaw's record: ``truth`` (its index in flaws.json), ``kind``, ``largest_mm``,
+    ``diameter_mm``, ``views`` (frames its truth lists), ``found`` (an accepted flaw within
+    ``FLAW_DISTANCE_MM``), ``error_mm`` (the nearest accepted flaw's distance, null when
+    there is none) and that flaw's ``frames`` (how many; null when none is within). A false
+    flaw's: ``false``, ``position_mm``, ``frames`` and ``score``."""
+    truth = np.asarray(truth_positions, dtype=np.float64).reshape(-1, 3)
+    count = len(truth)
+    kinds = kinds if kinds is not None else ["flaw"] * count
+    sizes = sizes if sizes is not None else [np.nan] * count
+    diameters = diameters if diameters is not None else [np.nan] * count
+    truth_views = truth_views if truth_views is not None else [0] * count
+
+    def number(value):
+        return None if value is None or not np.isfinite(value) else round(float(value), 4)
+
+    rows = []
+    for t in range(count):
+        nearest = int(distance[:, t].argmin()) if len(distance) else None
+        error = None if nearest is None else float(distance[nearest, t])
+        found = error is not None and error <= FLAW_DISTANCE_MM
+        rows.append({"series": name, "truth": t, "kind": kinds[t],
+                     "largest_mm": number(sizes[t]), "diameter_mm": number(diameters[t]),
+                     "views": int(truth_views[t]),
+                     "found": found,
+                     "error_mm": number(error),
+                     "frames": len(result.flaws[nearest].frames) if found else None})
+    for flaw, correct in zip(result.flaws, is_correct, strict=True):
+        if not correct:
+            rows.append({"series": name, "false": True,
+                         "position_mm": [round(float(v), 2) for v in flaw.position_mm],
+                         "frames": len(flaw.frames), "score": round(float(flaw.score), 2)})
+    return rows
 
 
 def _count_by_size(series, document, total) -> None:
@@ -567,7 +618,8 @@ def _save_pod_figure(path: Path, totals) -> None:
 
 
 def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None,
-             pod_path: Path | None = None, sup_blur_px: float = SUPERIMPOSED_BLUR_PX) -> None:
+             pod_path: Path | None = None, sup_blur_px: float = SUPERIMPOSED_BLUR_PX,
+             flaws_path: Path | None = None) -> None:
     from epiray.io.flaws import read_flaws
     from epiray.simulation import simulate_wheel_sequence, superimpose_flaws
 
@@ -623,6 +675,10 @@ def accuracy(path: Path | None, sup_seeds, sim_seeds, series_dir: Path | None,
         _summary("simulated", total)
         if pod_path is not None:
             _save_pod_figure(pod_path, [totals.get(", symmetry 5", {}), total])
+        if flaws_path is not None:
+            rows = [row for t in (*totals.values(), total) for row in t.get("flaw_rows", ())]
+            write_text_atomic(flaws_path, "".join(json.dumps(row) + "\n" for row in rows))
+            print(f"per-flaw records: {flaws_path} ({len(rows)})", flush=True)
 
 
 def main() -> None:
@@ -636,6 +692,10 @@ def main() -> None:
                         help="Gaussian sigma the superimposed flaws are blurred by, px "
                              f"(default {SUPERIMPOSED_BLUR_PX:g}, the system's unsharpness; "
                              "0: sharp)")
+    parser.add_argument("--flaws-out", type=Path, default=None,
+                        help="with --accuracy: write a JSON line per true flaw and per "
+                             "false flaw of every synthetic series to this file, for "
+                             "benchmarks/compare_flaws.py")
     parser.add_argument("--pod-figure", type=Path, default=None,
                         help="with --accuracy: write the POD curves of the superimposed "
                              "(symmetry declared) and simulated flaws to this PNG")
@@ -646,7 +706,7 @@ def main() -> None:
         if not args.sup_blur >= 0:
             parser.error(f"--sup-blur must be at least 0, got {args.sup_blur}")
         accuracy(path, args.sup_seeds, args.sim_seeds, args.series_dir, args.pod_figure,
-                 args.sup_blur)
+                 args.sup_blur, args.flaws_out)
         return
     with tempfile.TemporaryDirectory() as tmp:
         if path is None or not path.is_dir():

@@ -9,7 +9,7 @@ from epiray.inspection.features import boxes_around, region_features
 from epiray.inspection.parameters import InspectionParameters
 from epiray.inspection.potential import (
     MAX_EVIDENCE,
-    _hypot,
+    _hypot_in_place,
     analyse_frame,
     blob_response,
     casting_mask,
@@ -66,7 +66,7 @@ def test_hessian_root_is_plain_ieee_arithmetic_wherever_the_arrays_lie():
     x, y = rng.normal(size=(2, 572, 768)).astype(np.float32)
     expected = np.sqrt(x * x + y * y)  # numpy: each product, sum and root rounded once
     for offset in range(0, 64, 4):
-        assert np.array_equal(_hypot(_at_offset(x, offset), _at_offset(y, 60 - offset)),
+        assert np.array_equal(_hypot_in_place(_at_offset(x, offset), _at_offset(y, 60 - offset)),
                               expected)
 
 

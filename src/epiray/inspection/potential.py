@@ -101,16 +101,21 @@ def log_grey(image: np.ndarray) -> np.ndarray:
     return (LOG_UNITS * np.log1p(image.astype(np.float32) * scale)).astype(np.float32)
 
 
-def _hypot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+def _hypot_in_place(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """``sqrt(x^2 + y^2)`` element by element, float32 (H, W), each step rounded as IEEE
-    arithmetic rounds it (the same bits as numpy's ``np.sqrt(x * x + y * y)``).
+    arithmetic rounds it (the same bits as numpy's ``np.sqrt(x * x + y * y)``), written
+    into ``x``; ``y`` is overwritten too. In place: new arrays of a frame's size cost far
+    more than the arithmetic.
 
     Not ``cv2.magnitude``: in OpenCV 5.1 its result depends on where its output lies in
     memory (at some pixels the last bit changes with the output's offset from a 64-byte
     boundary), so the same frame analysed in another process, with the heap laid out
     otherwise, gave another response.
     """
-    return cv2.sqrt(cv2.add(cv2.multiply(x, x), cv2.multiply(y, y)))
+    cv2.multiply(x, x, dst=x)
+    cv2.multiply(y, y, dst=y)
+    cv2.add(x, y, dst=x)
+    return cv2.sqrt(x, dst=x)
 
 
 def blob_response(image: np.ndarray, sigma: float = 2.0, *, log_image: np.ndarray | None = None
@@ -143,9 +148,11 @@ def blob_response(image: np.ndarray, sigma: float = 2.0, *, log_image: np.ndarra
     dxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3, scale=s2)
     dyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3, scale=s2)
     dxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3, scale=s2)
-    root = _hypot(cv2.addWeighted(dxx, 0.5, dyy, -0.5, 0.0), dxy)
-    minus_lam_max = cv2.subtract(cv2.addWeighted(dxx, -0.5, dyy, -0.5, 0.0), root)
-    return cv2.threshold(minus_lam_max, 0.0, 0.0, cv2.THRESH_TOZERO)[1]
+    root = _hypot_in_place(cv2.addWeighted(dxx, 0.5, dyy, -0.5, 0.0), dxy)
+    # -lambda_max where positive, written over dxx (in place, as the root)
+    minus_lam_max = cv2.addWeighted(dxx, -0.5, dyy, -0.5, 0.0, dst=dxx)
+    cv2.subtract(minus_lam_max, root, dst=minus_lam_max)
+    return cv2.threshold(minus_lam_max, 0.0, 0.0, cv2.THRESH_TOZERO, dst=minus_lam_max)[1]
 
 
 @dataclass
@@ -352,23 +359,29 @@ def analyse_frame(image: np.ndarray, params: InspectionParameters | None = None,
         # The neighbourhood grows with the scale: a large flaw must not fill its own window.
         side = max(window, int(params.local_window_sigmas * sigma) | 1)
         offset = np.float32(params.response_floor * floor + 1e-6)
-        local = cv2.blur(raw, (side, side)) + offset
+        # In place where an array is ours and done with: a new array of a frame's size
+        # costs more than the arithmetic done in it.
+        local = cv2.blur(raw, (side, side))
+        local += offset
         if clip > 0:
             # Winsorised: a strong blob (the flaw itself, or a larger one beside it) counts
             # at most ``clip`` times the plain local mean, so that it does not fill the
             # neighbourhood it is compared with; seams and texture, spread over much of
             # the window, still raise the mean as before.
-            local = cv2.blur(cv2.min(raw, local * np.float32(clip)), (side, side)) + offset
-        normalised = raw / local
+            local *= np.float32(clip)
+            local = cv2.blur(cv2.min(raw, local, dst=local), (side, side))
+            local += offset
+        normalised = np.divide(raw, local, out=raw)
         if params.scale_quantile > 0 and mask.any():
             # Each scale in units of its own upper quantile over the casting: a large, faint
             # flaw competes with the large-scale noise, not with the fine-scale noise.
             if like is None:
                 sub = normalised[mask][::7]
                 q = float(np.quantile(sub, params.scale_quantile)) if sub.size else 1.0
-            normalised = normalised / np.float32(max(q, 1e-6))
+            normalised /= np.float32(max(q, 1e-6))
         normalisers.append((floor, q))
-        response = normalised if response is None else np.maximum(response, normalised)
+        response = (normalised if response is None
+                    else np.maximum(response, normalised, out=response))
     response[~mask] = 0.0
     size = 2 * int(params.tolerance_px) + 1
     dilated = cv2.dilate(response, np.ones((size, size), np.uint8))

@@ -290,15 +290,19 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
         # Again, against references made without the flaws found: where a copy view shows
         # one, its ghost covers whatever the views it is a copy for show at its place.
         t0 = time.perf_counter()
-        backgrounds = without_flaws(backgrounds, logs, masks,
-                                    flaw_images(views, first_flaws, evidence[0].shape),
-                                    threads=threads)
+        cleaned = without_flaws(backgrounds, logs, masks,
+                                flaw_images(views, first_flaws, evidence[0].shape),
+                                threads=threads)
         # Each frame on the scale it had (its normalisers and evidence table): only what
-        # is near the ghosts changes, not every borderline detection a little.
+        # is near the ghosts changes, not every borderline detection a little. A frame
+        # whose reference is the one it had (no copy of it shows a flaw) would be analysed
+        # into the same bits: it keeps its analysis.
         evidence = thread_map(
-            lambda image, background, log, mask, before: analyse_frame(
+            lambda image, background, earlier, log, mask, before: before
+            if background is earlier else analyse_frame(
                 image, params, background, log_image=log, mask=mask, like=before),
-            frame_images, backgrounds, logs, masks, evidence, threads=threads)
+            frame_images, cleaned, backgrounds, logs, masks, evidence, threads=threads)
+        backgrounds = cleaned
         found = _track_and_collect(views, order, images, volume, params, evidence,
                                    backgrounds, logs, masks, {},
                                    np.array([flaw.position_mm for flaw in first_flaws]))

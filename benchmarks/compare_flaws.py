@@ -59,13 +59,14 @@ def _within(row: dict | None) -> bool:
     return bool(row and row["found"] and row["error_mm"] <= 1.0)
 
 
-def _line(row: dict, before: dict | None, after: dict | None) -> str:
+def _line(before: dict, after: dict) -> str:
+    """One true flaw's line: which it is, and its error in each run."""
     def error(r):
-        return "missed" if not (r and r["found"]) else f"{r['error_mm']:.2f} mm"
+        return f"{r['error_mm']:.2f} mm" if r["found"] else "missed"
 
-    size = row.get("diameter_mm") or row.get("largest_mm") or float("nan")
-    return (f"  {row['series']} #{row['truth'] + 1} ({row['kind']}, {size:.1f} mm, in "
-            f"{row['views']} frames): {error(before)} -> {error(after)}")
+    size = before.get("diameter_mm") or before.get("largest_mm") or float("nan")
+    return (f"  {before['series']} #{before['truth'] + 1} ({before['kind']}, {size:.1f} mm, "
+            f"in {before['views']} frames): {error(before)} -> {error(after)}")
 
 
 def _errors(rows: list[dict]) -> str:
@@ -105,11 +106,11 @@ def compare(before: list[dict], after: list[dict], *, min_size_mm: float = 0.0,
     for key in sorted(old):
         a, b = old[key], new[key]
         if a["found"] != b["found"]:
-            changes["gained" if b["found"] else "lost"].append(_line(a, a, b))
+            changes["gained" if b["found"] else "lost"].append(_line(a, b))
         elif _within(a) != _within(b):
-            changes["now within 1 mm" if _within(b) else "now beyond 1 mm"].append(_line(a, a, b))
+            changes["now within 1 mm" if _within(b) else "now beyond 1 mm"].append(_line(a, b))
         elif a["found"] and abs(a["error_mm"] - b["error_mm"]) > moved_mm:
-            changes[f"moved by more than {moved_mm:g} mm"].append(_line(a, a, b))
+            changes[f"moved by more than {moved_mm:g} mm"].append(_line(a, b))
     for label, one, other in (("false flaws gone", before, after),
                               ("false flaws new", after, before)):
         for row in (r for r in one if r.get("false")):

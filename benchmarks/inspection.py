@@ -120,8 +120,9 @@ def _flaw_figures(series, result, truth_positions):
     scores = evaluate_flaws(positions, truth)
     distance = np.linalg.norm(positions[:, None] - truth[None], axis=2)  # (flaws, truth)
     near = distance <= FLAW_DISTANCE_MM  # as evaluate_flaws
-    correct = np.zeros(len(result.flaws), bool)  # near a true flaw, or following
-    for i, (flaw, close) in enumerate(zip(result.flaws, near, strict=True)):  # C0001's boxes
+    # Correct: near a true flaw, or following ground-truth boxes (real flaws of C0001).
+    correct = np.zeros(len(result.flaws), bool)
+    for i, (flaw, close) in enumerate(zip(result.flaws, near, strict=True)):
         hits = [box_matches(b[None], series.ground_truth(f)).any()
                 for f, b in zip(flaw.frames, flaw.boxes, strict=True)]
         correct[i] = bool(close.any() or np.mean(hits) >= 0.5)

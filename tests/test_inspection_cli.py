@@ -254,6 +254,37 @@ def test_frames_option_and_bad_volume(series_dir, tmp_path, capsys):
     assert code != 0 and "box" in stderr
 
 
+@pytest.mark.parametrize("text, problem", [
+    ('{"cylinder": {"radius": "x", "z_min": 0, "z_max": 1}}',
+     "cylinder 'radius' must be a finite number (mm), got \"x\""),
+    ('{"cylinder": {"radius": 5}}', "cylinder lacks z_min, z_max"),
+    ('{"cylinder": {"radius": 5, "z_min": 0, "z_max": 1, "colour": 2}}',
+     "cylinder has unknown entries ['colour']"),
+    ('{"box": {"lower": [0, 0, true], "upper": [1, 1, 1]}}',
+     "box 'lower' must be a list of 3 finite numbers (mm), got [0, 0, true]"),
+    ('{"cylinder": {"radius": NaN, "z_min": 0, "z_max": 1}}', "got NaN"),
+    ('{"symetry_order": 5, "cylinder": {"radius": 5, "z_min": 0, "z_max": 1}}',
+     "unknown entries ['symetry_order']"),
+    ('{"symmetry_order": 2.5, "cylinder": {"radius": 5, "z_min": 0, "z_max": 1}}',
+     "symmetry_order must be a whole number >= 0"),
+    ('{"symmetry_order": -5, "cylinder": {"radius": 5, "z_min": 0, "z_max": 1}}',
+     "symmetry_order must be a whole number >= 0"),
+    ("[]", "a casting volume is a JSON object, got list"),
+    ("{not json", "not valid JSON"),
+])
+def test_a_bad_casting_volume_file_is_named_with_its_problem(series_dir, tmp_path, capsys,
+                                                              text, problem):
+    folder = tmp_path / "T0001"
+    shutil.copytree(series_dir, folder)
+    (folder / "casting_volume.json").write_text(text)
+    out = tmp_path / "results.json"
+    code, _, stderr = run_cli(["inspect", folder, "-o", out], capsys)
+    assert code == 2 and "Traceback" not in stderr
+    message = " ".join(stderr.split())  # the console folds long lines
+    assert str(folder / "casting_volume.json") in message and problem in message
+    assert not out.exists()
+
+
 def test_threads_option(series_dir, tmp_path, capsys):
     one, two = tmp_path / "one.json", tmp_path / "two.json"
     for out, n in ((one, "1"), (two, "2")):

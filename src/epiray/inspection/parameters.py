@@ -32,7 +32,10 @@ notes of issue 5).
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass, fields
+
+import numpy as np
 
 from ..geometry.volume import Box, Cylinder
 
@@ -389,22 +392,82 @@ C0001_VOLUME = Cylinder(radius=230.0, z_min=-90.0, z_max=50.0)
 C0001_SYMMETRY_ORDER = 5
 
 
+# The entries of a casting volume's JSON description: name -> (shape, required), in mm.
+_VOLUME_FIELDS = {
+    "box": {"lower": ((3,), True), "upper": ((3,), True)},
+    "cylinder": {"radius": ((), True), "z_min": ((), True), "z_max": ((), True),
+                 "centre": ((2,), False), "inner_radius": ((), False)},
+}
+# Entries of casting_volume.json besides the volume (read by epiray.inspection.series).
+_VOLUME_FILE_EXTRAS = ("symmetry_order",)
+
+
+def _volume_numbers(kind: str, name: str, value, shape: tuple):
+    """A volume entry as finite floats of the given shape (float or tuple), or ValueError."""
+    problem = (f"{kind} {name!r} must be {_shape_text(shape)}, "
+               f"got {json.dumps(value, default=repr)}")
+    if isinstance(value, (bool, str)) or (isinstance(value, list) and
+                                          any(isinstance(v, (bool, str)) for v in value)):
+        raise ValueError(problem)
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(problem) from None
+    if array.shape != shape or not np.isfinite(array).all():
+        raise ValueError(problem)
+    return float(array) if shape == () else tuple(array.tolist())
+
+
+def _shape_text(shape: tuple) -> str:
+    return "a finite number (mm)" if shape == () else f"a list of {shape[0]} finite numbers (mm)"
+
+
 def volume_from_dict(data: dict) -> Box | Cylinder:
-    """A casting volume from ``{"box": {"lower", "upper"}}`` or ``{"cylinder": {...}}``.
+    """A casting volume from its JSON description.
+
+    Parameters
+    ----------
+    data : dict
+        ``{"box": {"lower": [X, Y, Z], "upper": [X, Y, Z]}}`` or ``{"cylinder": {"radius",
+        "z_min", "z_max"[, "centre": [X, Y]][, "inner_radius"]}}``, all in mm, casting
+        coordinates; a ``"symmetry_order"`` entry beside it is allowed (and read elsewhere).
+
+    Returns
+    -------
+    Box or Cylinder
+
+    Raises
+    ------
+    ValueError
+        Naming the entry that is missing, unknown, not a number or of the wrong length, or
+        the volume that is empty.
 
     Examples
     --------
     >>> volume_from_dict({"box": {"lower": [0, 0, 0], "upper": [1, 1, 1]}})
     Box(lower=(0.0, 0.0, 0.0), upper=(1.0, 1.0, 1.0))
     """
-    if "box" in data:
-        return Box(**data["box"])
-    if "cylinder" in data:
-        values = dict(data["cylinder"])
-        if "centre" in values:
-            values["centre"] = tuple(values["centre"])
-        return Cylinder(**values)
-    raise ValueError(f"a casting volume needs a 'box' or a 'cylinder' entry, got {sorted(data)}")
+    if not isinstance(data, dict):
+        raise ValueError(f"a casting volume is a JSON object, got {type(data).__name__}")
+    kinds = [kind for kind in _VOLUME_FIELDS if kind in data]
+    unknown = sorted(set(data) - set(_VOLUME_FIELDS) - set(_VOLUME_FILE_EXTRAS))
+    if len(kinds) != 1 or unknown:
+        raise ValueError("a casting volume needs one 'box' or one 'cylinder' entry"
+                         + (f"; unknown entries {unknown}" if unknown else
+                            f", got {sorted(data)}"))
+    kind = kinds[0]
+    entries, values = _VOLUME_FIELDS[kind], data[kind]
+    if not isinstance(values, dict):
+        raise ValueError(f"{kind} must be an object with {', '.join(entries)}, got {values!r}")
+    missing = [name for name, (_, required) in entries.items() if required and name not in values]
+    extra = sorted(set(values) - set(entries))
+    if missing or extra:
+        raise ValueError(f"{kind} " + "; ".join(
+            ([f"lacks {', '.join(missing)}"] if missing else []) +
+            ([f"has unknown entries {extra} (known: {', '.join(entries)})"] if extra else [])))
+    numbers = {name: _volume_numbers(kind, name, value, entries[name][0])
+               for name, value in values.items()}
+    return Box(**numbers) if kind == "box" else Cylinder(**numbers)
 
 
 def volume_to_dict(volume: Box | Cylinder) -> dict:

@@ -42,10 +42,7 @@ def series_volume(series: GDXraySeries) -> tuple[Box | Cylinder, str]:
     """
     path = Path(series.path) / VOLUME_FILE
     if path.is_file():
-        try:
-            return volume_from_dict(json.loads(path.read_text())), str(path)
-        except (ValueError, TypeError, KeyError) as error:
-            raise ValueError(f"{path}: not a casting volume ({error})") from None
+        return volume_from_dict(_read_volume_file(path)), str(path)
     if series.name.upper() == "C0001":
         return C0001_VOLUME, "documented C0001 wheel volume"
     return GENERIC_VOLUME, "generic cylinder (no casting_volume.json)"
@@ -97,17 +94,50 @@ def read_frames(series: GDXraySeries, frames=None, *, threads: int | None = None
 def part_symmetry(series: GDXraySeries) -> int:
     """``symmetry_order`` from the series' casting_volume.json (knowledge of the part), or 0.
 
+    Parameters
+    ----------
+    series : GDXraySeries
+
+    Returns
+    -------
+    int
+        n for a part that repeats every 360/n degrees about its axis; 0 without the file
+        or the entry (1 says the same: no symmetry).
+
+    Raises
+    ------
+    ValueError
+        When the file is not a casting volume or the entry is not a whole number >= 0.
+
     Examples
     --------
     >>> # {"cylinder": {...}, "symmetry_order": 5} for a 5-spoke wheel
     """
     path = Path(series.path) / VOLUME_FILE
-    if path.is_file():
-        try:
-            return int(json.loads(path.read_text()).get("symmetry_order", 0))
-        except (ValueError, TypeError, AttributeError) as error:
-            raise ValueError(f"{path}: bad symmetry_order ({error})") from None
-    return 0
+    if not path.is_file():
+        return 0
+    data = _read_volume_file(path)
+    order = data.get("symmetry_order", 0)
+    # JSON's true is an int to Python, and 5.0 or "5" say more than the file should.
+    if isinstance(order, bool) or not isinstance(order, int) or order < 0:
+        raise ValueError(f"{path}: symmetry_order must be a whole number >= 0 (0 or 1: no "
+                         f"symmetry), got {order!r}")
+    return order
+
+
+def _read_volume_file(path: Path) -> dict:
+    """casting_volume.json as a dict whose volume entry is checked, or a ValueError naming it."""
+    try:
+        data = json.loads(path.read_text())
+    except OSError as error:
+        raise ValueError(f"{path}: cannot be read ({error.strerror or error})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise ValueError(f"{path}: not valid JSON ({error})") from None
+    try:
+        volume_from_dict(data)
+    except ValueError as error:
+        raise ValueError(f"{path}: not a casting volume ({error})") from None
+    return data
 
 
 def inspect_series(series, params: InspectionParameters | None = None, *, volume=None,

@@ -166,6 +166,25 @@ def _ideal(points, pose: Pose, f: float) -> np.ndarray:
 def model_from_dict(data: dict) -> ProjectionModel:
     """Rebuild a model from its ``to_dict()`` description.
 
+    Parameters
+    ----------
+    data : dict
+        ``"type"`` (``"hyperbolic"``, ``"cubic"`` or ``"linear"``), that model's parameters
+        and, optionally, ``"mount"``: the (3, 4) matrix ``[R | t]`` (default identity).
+
+    Returns
+    -------
+    ProjectionModel
+        A :class:`~epiray.geometry.hyperbolic.HyperbolicModel`, :class:`CubicModel` or
+        :class:`LinearModel`.
+
+    Raises
+    ------
+    ValueError
+        When the type is unknown.
+    KeyError
+        When a parameter of the model is missing.
+
     Examples
     --------
     >>> from epiray import HyperbolicModel

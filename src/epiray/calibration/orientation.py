@@ -17,7 +17,18 @@ SYMMETRIES = _ROTATIONS + [r @ np.array([[1, 0], [0, -1]]) for r in _ROTATIONS]
 
 
 def nominal_plate_pose(distance: float) -> Pose:
-    """The plate facing the source at ``distance`` mm, its axes along the X-ray X and Y."""
+    """The plate facing the source at ``distance`` mm, its axes along the X-ray X and Y.
+
+    Parameters
+    ----------
+    distance : float
+        Source-to-plate distance, mm.
+
+    Returns
+    -------
+    Pose
+        Identity rotation, translation ``(0, 0, distance)``.
+    """
     return Pose(np.eye(3), np.array([0.0, 0.0, float(distance)]))
 
 

@@ -96,7 +96,17 @@ class PlateCalibration:
 
 
 def image_hash(image: np.ndarray) -> str:
-    """SHA-256 of an image's pixel buffer with its shape and dtype, hex."""
+    """SHA-256 of an image's pixel buffer with its shape and dtype, hex.
+
+    Parameters
+    ----------
+    image : ndarray
+
+    Returns
+    -------
+    str
+        64 hexadecimal digits.
+    """
     h = hashlib.sha256(f"{image.dtype}{image.shape}".encode())
     h.update(np.ascontiguousarray(image).tobytes())
     return h.hexdigest()
@@ -110,6 +120,30 @@ def initial_intrinsics(pixels: np.ndarray, plate_xy: np.ndarray, f: float, dista
     source at ``distance``, the homography's Jacobian there is ``(f / distance)`` times the
     CCD matrix, whose columns give ``kx``, ``ky`` and ``alpha``; the centre's pixel gives
     ``(u0, v0)``. The hyperboloid starts at the reference model's ``a/f``, ``b/f`` (or 0.4).
+
+    Parameters
+    ----------
+    pixels : ndarray, shape (N, 2)
+        Hole centres, px.
+    plate_xy : ndarray, shape (N, 2)
+        Their plate coordinates ``(x, y)``, mm.
+    f : float
+        Source-to-intensifier distance, mm.
+    distance : float
+        Nominal source-to-plate distance, mm.
+    reference : HyperbolicModel or None
+        Gives ``a/f`` and ``b/f``; None: 0.4 each.
+
+    Returns
+    -------
+    dict
+        ``alpha`` (rad), ``u0, v0`` (GDXray's 1-based (row, column), px), ``a, b`` (mm),
+        ``kx, ky`` (px/mm).
+
+    Raises
+    ------
+    PlateDetectionError
+        When the plate appears mirrored relative to the imaging model.
     """
     central = np.argsort(np.linalg.norm(plate_xy, axis=1))[: max(16, len(plate_xy) // 3)]
     h = fit_homography(plate_xy[central], pixels[central])
@@ -128,7 +162,18 @@ def initial_intrinsics(pixels: np.ndarray, plate_xy: np.ndarray, f: float, dista
 
 
 def hyperbolic_parameters(fit: HyperbolicFit) -> dict:
-    """``name -> {value, std, unit}`` for the model's 8 parameters and the plate pose."""
+    """``name -> {value, std, unit}`` for the model's 8 parameters and the plate pose.
+
+    Parameters
+    ----------
+    fit : HyperbolicFit
+
+    Returns
+    -------
+    dict
+        ``alpha, u0, v0, f, a, b, kx, ky`` and ``plate_rx ... plate_tz``, each
+        ``{"value", "std", "unit", "fixed"}``; ``std`` is 0 for a fixed parameter.
+    """
     out = {}
     std = dict(zip(fit.names, fit.std, strict=True))
     for name, value in fit.intrinsics.items():
@@ -150,6 +195,11 @@ def determined_combinations(fit: HyperbolicFit) -> dict:
     to the plate's plane, mm) and ``kx f / tz``, ``ky f / tz`` (pixels per plate mm), besides
     the ratios ``a / b`` and ``kx / ky``. Their standard deviations follow from the
     covariance by linear propagation.
+
+    Parameters
+    ----------
+    fit : HyperbolicFit
+        A fit of one plate (the combinations matter when its ``tz`` is free).
 
     Returns
     -------

@@ -69,7 +69,18 @@ class PlateSpec:
                 (-((self.rows - 1) // 2), self.rows // 2))
 
     def plate_points(self, indices) -> np.ndarray:
-        """Plate coordinates (N, 3) mm of grid indices (N, 2) ``(i, j)``."""
+        """Plate coordinates (N, 3) mm of grid indices (N, 2) ``(i, j)``.
+
+        Parameters
+        ----------
+        indices : array_like, shape (N, 2) or (2,)
+            Grid indices ``(i, j)``.
+
+        Returns
+        -------
+        ndarray, shape (N, 3)
+            ``(i * pitch, j * pitch, 0)``, mm.
+        """
         ij = np.asarray(indices, dtype=np.float64).reshape(-1, 2)
         return np.column_stack([ij * self.pitch, np.zeros(len(ij))])
 
@@ -82,7 +93,26 @@ class PlateSpec:
 
     @classmethod
     def from_dict(cls, data: dict) -> PlateSpec:
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of :meth:`to_dict`.
+
+        Parameters
+        ----------
+        data : dict
+            ``pitch_mm`` and, optionally, ``rows``, ``cols``, ``hole_diameter_mm``,
+            ``marker`` (None or missing: a plain grid, not :data:`DEFAULT_MARKER`) and
+            ``marker_diameter_mm``.
+
+        Returns
+        -------
+        PlateSpec
+
+        Raises
+        ------
+        KeyError
+            Without ``pitch_mm``.
+        ValueError
+            When a value is invalid (see :class:`PlateSpec`).
+        """
         marker = data.get("marker")
         return cls(pitch=float(data["pitch_mm"]), rows=data.get("rows"), cols=data.get("cols"),
                    hole_diameter=data.get("hole_diameter_mm"),

@@ -52,6 +52,7 @@ class Unsharpness:
         return bool(np.isfinite(self.sigma_px))
 
     def to_dict(self) -> dict:
+        """JSON-serialisable description; ``sigma_px`` and ``spread_px`` None when not measured."""
         return {"sigma_px": float(self.sigma_px) if self.measured else None,
                 "spread_px": float(self.spread_px) if self.measured else None,
                 "holes": int(self.holes)}

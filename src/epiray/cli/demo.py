@@ -16,7 +16,20 @@ from ._app import app, console
 
 
 def demo_steps(out: Path, gdxray: Path | None) -> list[tuple[str, list[str]]]:
-    """The demo's steps: (title, command-line arguments of ``epiray``)."""
+    """The demo's steps: (title, command-line arguments of ``epiray``).
+
+    Parameters
+    ----------
+    out : Path
+        Folder for everything the steps write.
+    gdxray : Path, optional
+        Folder holding GDXray's C0001/; None: the simulated steps only.
+
+    Returns
+    -------
+    list of (str, list of str)
+        In the order they run.
+    """
     sim, plate = out / "sim_wheel", out / "plate.png"
     steps = [
         # Half a turn in 5-degree steps: every view has a symmetric copy of the 5-spoke

@@ -25,7 +25,18 @@ _SMALLEST = ("Smallest flaw, mm: its largest extent (a pore's diameter, a shrink
 
 @contextlib.contextmanager
 def progress_bar(label: str):
-    """A rich progress bar; yields a ``progress(done, total)`` callback."""
+    """A rich progress bar; yields a ``progress(done, total)`` callback.
+
+    Parameters
+    ----------
+    label : str
+        Text before the bar.
+
+    Yields
+    ------
+    callable
+        ``progress(done: int, total: int) -> None``: sets the bar to ``done`` of ``total``.
+    """
     with Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   console=console, transient=False) as bar:
         task = bar.add_task(label, total=None)

@@ -48,6 +48,18 @@ def rotate(vectors: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     machine it was measured 8x slower (0.22 s against 0.03 s for 439k vectors) than done
     directly, because the threads contend for the cores.
 
+    Parameters
+    ----------
+    vectors : ndarray, shape (N, 3)
+        Row vectors, any unit.
+    matrix : ndarray, shape (3, k)
+        Right-hand factor; ``R.T`` rotates the rows by a rotation ``R``.
+
+    Returns
+    -------
+    ndarray, shape (N, k)
+        In the unit of ``vectors``.
+
     Examples
     --------
     >>> rotate(np.array([[1.0, 2.0, 3.0]]), np.eye(3)).tolist()
@@ -59,6 +71,16 @@ def rotate(vectors: np.ndarray, matrix: np.ndarray) -> np.ndarray:
 
 def to_homogeneous(points: np.ndarray) -> np.ndarray:
     """Append a column of ones: ``(N, d)`` -> ``(N, d + 1)``.
+
+    Parameters
+    ----------
+    points : array_like, shape (N, d)
+        Cartesian coordinates, any unit (any leading shape: ones go along the last axis).
+
+    Returns
+    -------
+    ndarray, shape (N, d + 1)
+        Float64, last coordinate 1.
 
     Examples
     --------
@@ -74,6 +96,16 @@ def from_homogeneous(points: np.ndarray) -> np.ndarray:
 
     Points at infinity (last coordinate 0) give ``inf``/NaN.
 
+    Parameters
+    ----------
+    points : array_like, shape (N, d + 1)
+        Homogeneous coordinates (any leading shape: the last axis is divided).
+
+    Returns
+    -------
+    ndarray, shape (N, d)
+        Float64 Cartesian coordinates.
+
     Examples
     --------
     >>> from_homogeneous(np.array([[2.0, 4.0, 2.0]])).tolist()
@@ -86,6 +118,21 @@ def from_homogeneous(points: np.ndarray) -> np.ndarray:
 
 def skew(v: np.ndarray) -> np.ndarray:
     """Cross-product matrix ``[v]x`` of a 3-vector, so that ``skew(a) @ b == cross(a, b)``.
+
+    Parameters
+    ----------
+    v : array_like, 3 values
+        The vector, any shape with 3 elements.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Antisymmetric.
+
+    Raises
+    ------
+    ValueError
+        When ``v`` does not have 3 elements.
 
     Examples
     --------

@@ -14,14 +14,36 @@ N_TERMS = 10  # 1, x, y, x², xy, y², x³, x²y, xy², y³
 
 
 def cubic_terms(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """The 10 monomials of a bivariate cubic, shape (N, 10)."""
+    """The 10 monomials of a bivariate cubic, shape (N, 10).
+
+    Parameters
+    ----------
+    x, y : ndarray, shape (N,)
+        Coordinates, in the model's normalised units (ideal mm / ``scale``).
+
+    Returns
+    -------
+    ndarray, shape (N, 10)
+        Columns ``1, x, y, x², xy, y², x³, x²y, xy², y³``.
+    """
     one = np.ones_like(x)
     return np.stack([one, x, y, x * x, x * y, y * y, x ** 3, x * x * y, x * y * y, y ** 3],
                     axis=1)
 
 
 def cubic_term_derivatives(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """d/dx and d/dy of :func:`cubic_terms`, each shape (N, 10)."""
+    """d/dx and d/dy of :func:`cubic_terms`, each shape (N, 10).
+
+    Parameters
+    ----------
+    x, y : ndarray, shape (N,)
+        Coordinates, as for :func:`cubic_terms`.
+
+    Returns
+    -------
+    dx, dy : ndarray, shape (N, 10)
+        Derivatives of the monomials with respect to ``x`` and to ``y``.
+    """
     zero, one = np.zeros_like(x), np.ones_like(x)
     dx = np.stack([zero, one, zero, 2 * x, y, zero, 3 * x * x, 2 * x * y, y * y, zero], axis=1)
     dy = np.stack([zero, zero, one, zero, x, 2 * y, zero, x * x, 2 * x * y, 3 * y * y], axis=1)
@@ -94,6 +116,19 @@ class CubicModel(ProjectionModel):
             Source to projection-plane distance, mm.
         scale : float, optional
             Normalisation, mm; by default the RMS radius of ``ideal``.
+        mount : Pose, optional
+            Fixed transform applied after each view's pose; identity by default.
+
+        Returns
+        -------
+        CubicModel
+            Valid within 1.05 times the largest radius of ``ideal``.
+
+        Raises
+        ------
+        ValueError
+            When ``ideal`` and ``pixels`` differ in length, have fewer than 10 points, or
+            contain NaN or infinite values.
         """
         ideal, pixels = as_points(ideal, 2, "ideal"), as_points(pixels, 2, "pixels")
         if len(ideal) != len(pixels) or len(ideal) < N_TERMS:
@@ -107,7 +142,27 @@ class CubicModel(ProjectionModel):
 
     @classmethod
     def fit_to_model(cls, model: ProjectionModel, image_size, step: float = 8.0) -> CubicModel:
-        """The cubic model closest to another model over a ``(width, height)`` image."""
+        """The cubic model closest to another model over a ``(width, height)`` image.
+
+        Parameters
+        ----------
+        model : ProjectionModel
+            The model to approximate; its ``f`` and ``mount`` are kept.
+        image_size : tuple of int
+            ``(width, height)``, pixels.
+        step : float
+            Spacing of the grid of pixels fitted on, px.
+
+        Returns
+        -------
+        CubicModel
+            The least-squares fit (:meth:`fit`) to the grid pixels and their ideal-plane points.
+
+        Raises
+        ------
+        ValueError
+            When fewer than 10 grid pixels have an ideal-plane point under ``model``.
+        """
         w, h = image_size
         gx, gy = np.meshgrid(np.arange(0.0, w, step), np.arange(0.0, h, step))
         pixels = np.column_stack([gx.ravel(), gy.ravel()])
@@ -116,15 +171,44 @@ class CubicModel(ProjectionModel):
         return cls.fit(ideal[ok], pixels[ok], model.f, mount=model.mount)
 
     def to_dict(self) -> dict:
+        """A JSON-serialisable description: ``"type": "cubic"``, parameters and ``mount``."""
         return {"type": "cubic", "f": float(self.f), "coefficients": self.coefficients.tolist(),
                 "scale": float(self.scale), "valid_radius": float(self.valid_radius),
                 "mount": self.mount.as_matrix().tolist()}
 
     def ideal_domain(self, ideal: np.ndarray) -> np.ndarray:
+        """Boolean mask of ideal-plane points in the valid disc (radius ``valid_radius``).
+
+        Parameters
+        ----------
+        ideal : ndarray, shape (N, 2)
+            Ideal-plane points, mm.
+
+        Returns
+        -------
+        ndarray of bool, shape (N,)
+            False for NaN points.
+        """
         with np.errstate(invalid="ignore"):
             return np.hypot(ideal[:, 0], ideal[:, 1]) <= self.valid_radius
 
     def ideal_line_interval(self, p0: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Parameter range ``(t_lo, t_hi)`` of lines ``p0 + t u`` inside the valid disc.
+
+        Unbounded when ``valid_radius`` is infinite.
+
+        Parameters
+        ----------
+        p0 : ndarray, shape (N, 2)
+            A point of each line, mm.
+        u : ndarray, shape (N, 2)
+            Unit directions of the lines.
+
+        Returns
+        -------
+        t_lo, t_hi : ndarray, shape (N,)
+            mm along the lines; NaN where a line misses the disc.
+        """
         # Where the line p0 + t u (u unit) crosses the valid disc.
         if not np.isfinite(self.valid_radius):
             return super().ideal_line_interval(p0, u)
@@ -135,18 +219,59 @@ class CubicModel(ProjectionModel):
         return -b - root, -b + root
 
     def ideal_to_pixels(self, ideal: np.ndarray) -> np.ndarray:
+        """Map ideal-plane points to pixels by the polynomial; NaN outside the valid disc.
+
+        Parameters
+        ----------
+        ideal : ndarray, shape (N, 2)
+            Ideal-plane points, mm.
+
+        Returns
+        -------
+        ndarray, shape (N, 2)
+            Pixels ``(x, y)``, 0-based.
+        """
         terms = cubic_terms(ideal[:, 0] / self.scale, ideal[:, 1] / self.scale)
         pixels = terms @ self.coefficients.T
         pixels[~self.ideal_domain(ideal)] = np.nan
         return pixels
 
     def ideal_jacobian(self, ideal: np.ndarray) -> np.ndarray:
+        """Jacobian d(pixel)/d(ideal) of the polynomial (not masked outside the valid disc).
+
+        Parameters
+        ----------
+        ideal : ndarray, shape (N, 2)
+            Ideal-plane points, mm.
+
+        Returns
+        -------
+        ndarray, shape (N, 2, 2)
+            ``[k, i, j]`` = d pixel_i / d ideal_j at point k, px/mm.
+        """
         dx, dy = cubic_term_derivatives(ideal[:, 0] / self.scale, ideal[:, 1] / self.scale)
         return np.stack([dx @ self.coefficients.T, dy @ self.coefficients.T],
                         axis=2) / self.scale
 
     def pixels_to_ideal(self, pixels: np.ndarray, *, tol: float = 1e-13,
                         max_iter: int = 50) -> np.ndarray:
+        """Map pixels to ideal-plane points by Newton iteration on the polynomial.
+
+        Parameters
+        ----------
+        pixels : ndarray, shape (N, 2)
+            Pixels ``(x, y)``, 0-based.
+        tol : float
+            Stop when no Newton step exceeds ``tol * scale``, mm.
+        max_iter : int
+            Newton iterations at most.
+
+        Returns
+        -------
+        ndarray, shape (N, 2)
+            Ideal-plane points, mm; NaN where the iteration did not converge or the point
+            lies outside the valid disc.
+        """
         c = self.coefficients
         # Start from the inverse of the affine part, then Newton on the full polynomial.
         ideal = (pixels - c[:, 0]) @ self._affine_inv.T

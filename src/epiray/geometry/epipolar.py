@@ -73,6 +73,17 @@ def ideal_epipolar_lines(model: ProjectionModel, pose_a: Pose, pose_b: Pose, poi
     depth_range : (near, far) or array_like (N, 2), optional
         Distances from the source along the beam, mm, where the casting lies. Default: the
         whole beam in front of the source.
+
+    Returns
+    -------
+    IdealLines
+        One line per point; ``t_lo`` and ``t_hi`` NaN where the beam has no image in view b.
+
+    Raises
+    ------
+    ValueError
+        When the two views share the source position (no epipolar geometry), or
+        ``points_a`` or ``depth_range`` is malformed.
     """
     points_a = as_points(points_a, 2, "points_a")
     origin, directions = model.backproject(points_a, pose_a)

@@ -35,6 +35,18 @@ def example_points() -> np.ndarray:
 def example_pose(frame: int, step_deg: float = 5.0) -> Pose:
     """A C0001-like pose: frame 1 at 0 degrees, then ``step_deg`` per frame about the axis.
 
+    Parameters
+    ----------
+    frame : int
+        Frame number, 1-based.
+    step_deg : float
+        Rotation about the wheel axis (``wz``) from one frame to the next, degrees.
+
+    Returns
+    -------
+    Pose
+        C0001's mean translation and tilt, ``wz = step_deg * (frame - 1)`` in radians.
+
     Examples
     --------
     >>> example_pose(3).to_manipulator()[5].round(4)

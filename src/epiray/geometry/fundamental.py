@@ -15,7 +15,24 @@ def _as_projection(matrix, name: str) -> np.ndarray:
 
 
 def camera_centre(projection) -> np.ndarray:
-    """The centre of a finite camera: the null vector of ``P``, homogeneous, shape (4,)."""
+    """The centre of a finite camera: the null vector of ``P``, homogeneous, shape (4,).
+
+    Parameters
+    ----------
+    projection : array_like, shape (3, 4)
+        Projection matrix ``P``.
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        Scaled to a last coordinate of 1; left at unit norm when that coordinate is (close
+        to) 0, a camera at infinity.
+
+    Raises
+    ------
+    ValueError
+        When ``projection`` is not a finite (3, 4) array.
+    """
     p = _as_projection(projection, "projection")
     centre = np.linalg.svd(p)[2][-1]
     return centre / centre[-1] if abs(centre[-1]) > 1e-12 * np.abs(centre).max() else centre
@@ -92,6 +109,11 @@ def point_line_distances(lines, points) -> np.ndarray:
     lines : array_like, shape (N, 3)
         Lines ``(a, b, c)``, any scale.
     points : array_like, shape (M, 2)
+
+    Returns
+    -------
+    ndarray, shape (N, M)
+        In the unit of the points' coordinates (pixels).
 
     Examples
     --------

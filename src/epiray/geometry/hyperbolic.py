@@ -23,6 +23,20 @@ def ccd_matrix(alpha: float, u0: float, v0: float, kx: float, ky: float) -> np.n
     It maps screen coordinates ``(x', y', 1)`` in mm to homogeneous pixels ``(x, y, 1)``:
     GDXray's ``A = [[kx cos a, ky sin a, u0], [-kx sin a, ky cos a, v0], [0, 0, 1]]`` giving
     1-based (row, column), followed by the swap and shift to 0-based (column, row).
+
+    Parameters
+    ----------
+    alpha : float
+        CCD rotation, rad.
+    u0, v0 : float
+        Principal point, GDXray's 1-based (row, column), pixels.
+    kx, ky : float
+        Pixel scales, pixels/mm.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Screen mm -> epiray pixels.
     """
     ca, sa = np.cos(alpha), np.sin(alpha)
     a = np.array([[kx * ca, ky * sa, u0], [-kx * sa, ky * ca, v0], [0.0, 0.0, 1.0]])
@@ -86,8 +100,24 @@ class HyperbolicModel(ProjectionModel):
 
     @classmethod
     def from_parameters(cls, values, mount: Pose | None = None) -> HyperbolicModel:
-        """From the 8 values of GDXray's HyperbolicModel.txt order:
-        alpha, u0, v0, f, a, b, kx, ky."""
+        """From the 8 values of GDXray's HyperbolicModel.txt.
+
+        Parameters
+        ----------
+        values : array_like, 8 values
+            In the file's order: alpha, u0, v0, f, a, b, kx, ky (see the class's parameters).
+        mount : Pose, optional
+            Fixed transform applied after each view's pose; identity by default.
+
+        Returns
+        -------
+        HyperbolicModel
+
+        Raises
+        ------
+        ValueError
+            When there are not 8 values, one is not finite, or f, a, b, kx or ky is not > 0.
+        """
         values = np.asarray(values, dtype=np.float64).reshape(-1)
         if values.shape != (8,):
             raise ValueError(f"the hyperbolic model has 8 parameters, got {values.size}")
@@ -104,6 +134,7 @@ class HyperbolicModel(ProjectionModel):
         return self._ccd
 
     def to_dict(self) -> dict:
+        """A JSON-serialisable description: ``"type": "hyperbolic"``, parameters and ``mount``."""
         return {"type": "hyperbolic",
                 **{k: float(v) for k, v in zip(
                     ("alpha", "u0", "v0", "f", "a", "b", "kx", "ky"), self.parameters,
@@ -112,11 +143,37 @@ class HyperbolicModel(ProjectionModel):
 
     # -- the 2-D map ---------------------------------------------------------------------------
     def ideal_domain(self, ideal: np.ndarray) -> np.ndarray:
+        """Boolean mask of ideal-plane points strictly inside the ellipse ``x²/a² + y²/b² = 1``.
+
+        Parameters
+        ----------
+        ideal : ndarray, shape (N, 2)
+            Ideal-plane points, mm.
+
+        Returns
+        -------
+        ndarray of bool, shape (N,)
+            False for NaN points.
+        """
         x, y = ideal[:, 0], ideal[:, 1]
         with np.errstate(invalid="ignore"):
             return (x * x) / (self.a * self.a) + (y * y) / (self.b * self.b) < 1.0
 
     def ideal_line_interval(self, p0: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Parameter range ``(t_lo, t_hi)`` of lines ``p0 + t u`` inside the domain's ellipse.
+
+        Parameters
+        ----------
+        p0 : ndarray, shape (N, 2)
+            A point of each line, mm.
+        u : ndarray, shape (N, 2)
+            Directions of the lines; for unit vectors ``t`` is in mm.
+
+        Returns
+        -------
+        t_lo, t_hi : ndarray, shape (N,)
+            NaN where a line misses the ellipse.
+        """
         # Where the line p0 + t u crosses the ellipse x²/a² + y²/b² = 1.
         ia2, ib2 = 1.0 / (self.a * self.a), 1.0 / (self.b * self.b)
         qa = u[:, 0] ** 2 * ia2 + u[:, 1] ** 2 * ib2
@@ -127,6 +184,18 @@ class HyperbolicModel(ProjectionModel):
         return (-qb - root) / (2.0 * qa), (-qb + root) / (2.0 * qa)
 
     def ideal_to_pixels(self, ideal: np.ndarray) -> np.ndarray:
+        """Map ideal-plane points onto the hyperboloidal screen, then by the CCD to pixels.
+
+        Parameters
+        ----------
+        ideal : ndarray, shape (N, 2)
+            Ideal-plane points, mm.
+
+        Returns
+        -------
+        ndarray, shape (N, 2)
+            Pixels ``(x, y)``, 0-based; NaN on and outside the ellipse of :meth:`ideal_domain`.
+        """
         x, y = ideal[:, 0], ideal[:, 1]
         r = (x * x) * (1.0 / (self.a * self.a)) + (y * y) * (1.0 / (self.b * self.b))
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -140,6 +209,18 @@ class HyperbolicModel(ProjectionModel):
                                 m[1, 0] * xs + m[1, 1] * ys + m[1, 2]])
 
     def pixels_to_ideal(self, pixels: np.ndarray) -> np.ndarray:
+        """Map pixels to ideal-plane points in closed form (the inverse of the CCD and screen).
+
+        Parameters
+        ----------
+        pixels : ndarray, shape (N, 2)
+            Pixels ``(x, y)``, 0-based.
+
+        Returns
+        -------
+        ndarray, shape (N, 2)
+            Ideal-plane points, mm; every finite pixel maps inside the domain's ellipse.
+        """
         m = self._ccd_inv
         px, py = pixels[:, 0], pixels[:, 1]
         xs = m[0, 0] * px + m[0, 1] * py + m[0, 2]
@@ -148,6 +229,18 @@ class HyperbolicModel(ProjectionModel):
         return np.column_stack([xs / c, ys / c])
 
     def ideal_jacobian(self, ideal: np.ndarray) -> np.ndarray:
+        """Jacobian d(pixel)/d(ideal) of :meth:`ideal_to_pixels`, in closed form.
+
+        Parameters
+        ----------
+        ideal : ndarray, shape (N, 2)
+            Ideal-plane points, mm.
+
+        Returns
+        -------
+        ndarray, shape (N, 2, 2)
+            ``[k, i, j]`` = d pixel_i / d ideal_j at point k, px/mm; NaN outside the ellipse.
+        """
         x, y = ideal[:, 0], ideal[:, 1]
         a2, b2 = self.a * self.a, self.b * self.b
         with np.errstate(invalid="ignore", divide="ignore"):

@@ -31,6 +31,16 @@ def fit_homography(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     source, target : ndarray, shape (N, 2)
         Corresponding points, N >= 4.
 
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Maps homogeneous ``source`` points to homogeneous ``target`` points.
+
+    Raises
+    ------
+    ValueError
+        From SciPy's Levenberg-Marquardt, when N < 4.
+
     Examples
     --------
     >>> src = np.array([[0, 0], [1, 0], [0, 1], [1, 1], [0.5, 0.2]], float)
@@ -105,6 +115,24 @@ class LinearModel(ProjectionModel):
 
         ``matrix = K [R | t]`` is split by an RQ decomposition; ``f`` only sets the scale of
         the ideal plane and changes no pixel.
+
+        Parameters
+        ----------
+        matrix : array_like, shape (3, 4)
+            Projection matrix, homogeneous casting mm -> homogeneous pixels, any scale or sign.
+        f : float
+            Source to projection-plane distance of the model, mm.
+
+        Returns
+        -------
+        LinearModel
+            ``[R | t]`` as ``mount``, ``K diag(1/f, 1/f, 1)`` as ``homography``.
+
+        Raises
+        ------
+        ValueError
+            When ``matrix`` is not a finite (3, 4) array; NumPy's ``LinAlgError`` (a
+            ValueError) when its left (3, 3) block is exactly singular.
         """
         p = np.asarray(matrix, dtype=np.float64)
         if p.shape != (3, 4) or not np.isfinite(p).all():
@@ -120,14 +148,38 @@ class LinearModel(ProjectionModel):
         return cls(f, k @ np.diag([1.0 / f, 1.0 / f, 1.0]), Pose(r, t))
 
     def projection_matrix(self, pose: Pose) -> np.ndarray:
-        """The 3x4 projection matrix of a view, homogeneous casting mm -> homogeneous pixels."""
+        """The 3x4 projection matrix of a view, homogeneous casting mm -> homogeneous pixels.
+
+        Parameters
+        ----------
+        pose : Pose
+            The view's manipulator pose.
+
+        Returns
+        -------
+        ndarray, shape (3, 4)
+            ``homography @`` :meth:`ideal_projection_matrix`.
+        """
         return self.homography @ self.ideal_projection_matrix(pose)
 
     def to_dict(self) -> dict:
+        """A JSON-serialisable description: ``"type": "linear"``, parameters and ``mount``."""
         return {"type": "linear", "f": float(self.f), "homography": self.homography.tolist(),
                 "mount": self.mount.as_matrix().tolist()}
 
     def ideal_to_pixels(self, ideal: np.ndarray) -> np.ndarray:
+        """Map ideal-plane points to pixels by the homography.
+
+        Parameters
+        ----------
+        ideal : ndarray, shape (N, 2)
+            Ideal-plane points, mm.
+
+        Returns
+        -------
+        ndarray, shape (N, 2)
+            Pixels ``(x, y)``, 0-based; ``inf``/NaN on the homography's line at infinity.
+        """
         h = self.homography
         x, y = ideal[:, 0], ideal[:, 1]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -136,9 +188,33 @@ class LinearModel(ProjectionModel):
                                     (h[1, 0] * x + h[1, 1] * y + h[1, 2]) * w])
 
     def pixels_to_ideal(self, pixels: np.ndarray) -> np.ndarray:
+        """Map pixels to ideal-plane points by the inverse homography.
+
+        Parameters
+        ----------
+        pixels : ndarray, shape (N, 2)
+            Pixels ``(x, y)``, 0-based.
+
+        Returns
+        -------
+        ndarray, shape (N, 2)
+            Ideal-plane points, mm.
+        """
         return from_homogeneous(to_homogeneous(pixels) @ self._inverse.T)
 
     def ideal_jacobian(self, ideal: np.ndarray) -> np.ndarray:
+        """Jacobian d(pixel)/d(ideal) of the homography.
+
+        Parameters
+        ----------
+        ideal : ndarray, shape (N, 2)
+            Ideal-plane points, mm.
+
+        Returns
+        -------
+        ndarray, shape (N, 2, 2)
+            ``[k, i, j]`` = d pixel_i / d ideal_j at point k, px/mm.
+        """
         h = self.homography
         w = to_homogeneous(ideal) @ h[2]
         pixels = self.ideal_to_pixels(ideal)

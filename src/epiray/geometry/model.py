@@ -47,44 +47,139 @@ class ProjectionModel(ABC):
     # -- the model-specific 2-D map ----------------------------------------------------------
     @abstractmethod
     def ideal_to_pixels(self, ideal: np.ndarray) -> np.ndarray:
-        """Map ideal-plane points (N, 2) mm to pixels (N, 2); NaN outside the model's domain."""
+        """Map ideal-plane points (N, 2) mm to pixels (N, 2); NaN outside the model's domain.
+
+        Parameters
+        ----------
+        ideal : ndarray, shape (N, 2)
+            Ideal-plane points, mm.
+
+        Returns
+        -------
+        ndarray, shape (N, 2)
+            Pixels ``(x, y)``, 0-based.
+        """
 
     @abstractmethod
     def pixels_to_ideal(self, pixels: np.ndarray) -> np.ndarray:
-        """Map pixels (N, 2) to ideal-plane points (N, 2) mm (the inverse of the above)."""
+        """Map pixels (N, 2) to ideal-plane points (N, 2) mm (the inverse of the above).
+
+        Parameters
+        ----------
+        pixels : ndarray, shape (N, 2)
+            Pixels ``(x, y)``, 0-based.
+
+        Returns
+        -------
+        ndarray, shape (N, 2)
+            Ideal-plane points, mm; NaN where a model has no inverse.
+        """
 
     @abstractmethod
     def ideal_jacobian(self, ideal: np.ndarray) -> np.ndarray:
-        """Jacobian d(pixel)/d(ideal) at ideal-plane points, shape (N, 2, 2), px/mm."""
+        """Jacobian d(pixel)/d(ideal) at ideal-plane points, shape (N, 2, 2), px/mm.
+
+        Parameters
+        ----------
+        ideal : ndarray, shape (N, 2)
+            Ideal-plane points, mm.
+
+        Returns
+        -------
+        ndarray, shape (N, 2, 2)
+            ``[k, i, j]`` = d pixel_i / d ideal_j at point k, px/mm.
+        """
 
     @abstractmethod
     def to_dict(self) -> dict:
         """A JSON-serialisable description (``{"type": ..., parameters}``)."""
 
     def ideal_domain(self, ideal: np.ndarray) -> np.ndarray:
-        """Boolean mask (N,) of ideal-plane points that have an image. All, by default."""
+        """Boolean mask (N,) of ideal-plane points that have an image. All, by default.
+
+        Parameters
+        ----------
+        ideal : ndarray, shape (N, 2)
+            Ideal-plane points, mm.
+
+        Returns
+        -------
+        ndarray of bool, shape (N,)
+            By default True for every finite point.
+        """
         return np.isfinite(ideal).all(axis=1)
 
     def ideal_line_interval(self, p0: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Parameter range ``(t_lo, t_hi)``, each (N,), of lines ``p0 + t u`` inside the domain.
 
         Unbounded by default; NaN where a line misses the domain.
+
+        Parameters
+        ----------
+        p0 : ndarray, shape (N, 2)
+            A point of each line, mm.
+        u : ndarray, shape (N, 2)
+            Unit directions of the lines.
+
+        Returns
+        -------
+        t_lo, t_hi : ndarray, shape (N,)
+            mm along the lines; by default ``-inf`` and ``inf``.
         """
         return np.full(len(p0), -np.inf), np.full(len(p0), np.inf)
 
     # -- the shared geometry -----------------------------------------------------------------
     def view_pose(self, pose: Pose) -> Pose:
-        """The full casting -> model-frame transform of a view: ``mount ∘ pose``."""
+        """The full casting -> model-frame transform of a view: ``mount ∘ pose``.
+
+        Parameters
+        ----------
+        pose : Pose
+            The view's manipulator pose.
+
+        Returns
+        -------
+        Pose
+            Casting -> X-ray coordinates of the model (source at the origin, Z along the beam).
+        """
         return self.mount @ pose
 
     def ideal_projection_matrix(self, pose: Pose) -> np.ndarray:
-        """(3, 4) matrix mapping homogeneous casting points to homogeneous ideal-plane points."""
+        """(3, 4) matrix mapping homogeneous casting points to homogeneous ideal-plane points.
+
+        Parameters
+        ----------
+        pose : Pose
+            The view's manipulator pose.
+
+        Returns
+        -------
+        ndarray, shape (3, 4)
+            ``diag(f, f, 1) [R | t]`` of :meth:`view_pose`; casting mm -> ideal-plane mm.
+        """
         return np.diag([self.f, self.f, 1.0]) @ self.view_pose(pose).as_matrix()
 
     def project_to_ideal(self, points, pose: Pose) -> np.ndarray:
         """Central projection of casting points (N, 3) mm onto the ideal plane, (N, 2) mm.
 
         Points on or behind the source plane (Z <= 0) give NaN.
+
+        Parameters
+        ----------
+        points : array_like, shape (N, 3) or (3,)
+            Points in casting coordinates, mm; NaN allowed (gives NaN).
+        pose : Pose
+            The view's manipulator pose.
+
+        Returns
+        -------
+        ndarray, shape (N, 2)
+            Ideal-plane points ``f (X, Y) / Z``, mm.
+
+        Raises
+        ------
+        ValueError
+            When ``points`` does not have shape (N, 3) or (3,).
         """
         xray = self.view_pose(pose).apply(points)
         z = xray[:, 2:3]
@@ -192,6 +287,12 @@ class ProjectionModel(ABC):
         Returns
         -------
         LinearModel
+
+        Raises
+        ------
+        ValueError
+            When not exactly one region is given (``points`` needs ``poses``), or fewer than 8
+            of its pixels have an ideal-plane point.
 
         Examples
         --------

@@ -10,25 +10,64 @@ from .arrays import as_points, rotate
 
 
 def rotation_x(w: float) -> np.ndarray:
-    """Right-handed rotation about X by ``w`` radians, shape (3, 3)."""
+    """Right-handed rotation about X by ``w`` radians, shape (3, 3).
+
+    Parameters
+    ----------
+    w : float
+        Angle, radians.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+    """
     c, s = np.cos(w), np.sin(w)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
 def rotation_y(w: float) -> np.ndarray:
-    """Right-handed rotation about Y by ``w`` radians, shape (3, 3)."""
+    """Right-handed rotation about Y by ``w`` radians, shape (3, 3).
+
+    Parameters
+    ----------
+    w : float
+        Angle, radians.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+    """
     c, s = np.cos(w), np.sin(w)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
 def rotation_z(w: float) -> np.ndarray:
-    """Right-handed rotation about Z by ``w`` radians, shape (3, 3)."""
+    """Right-handed rotation about Z by ``w`` radians, shape (3, 3).
+
+    Parameters
+    ----------
+    w : float
+        Angle, radians.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+    """
     c, s = np.cos(w), np.sin(w)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def manipulator_rotation(wx: float, wy: float, wz: float) -> np.ndarray:
     """Rotation ``R = Rx(wx) @ Ry(wy) @ Rz(wz)`` of the manipulator, shape (3, 3).
+
+    Parameters
+    ----------
+    wx, wy, wz : float
+        Angles about X, Y and Z, radians.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
 
     Examples
     --------
@@ -88,6 +127,22 @@ class Pose:
         """Pose from a manipulator row: translation in mm, angles in radians.
 
         ``R = Rx(wx) @ Ry(wy) @ Rz(wz)`` as in GDXray's ManipulatorPosition.txt.
+
+        Parameters
+        ----------
+        tx, ty, tz : float
+            Translation, mm.
+        wx, wy, wz : float
+            Angles about X, Y and Z, radians.
+
+        Returns
+        -------
+        Pose
+
+        Raises
+        ------
+        ValueError
+            When a value is NaN or infinite.
         """
         return cls(manipulator_rotation(wx, wy, wz), np.array([tx, ty, tz], dtype=np.float64))
 
@@ -120,7 +175,18 @@ class Pose:
         return out
 
     def apply_direction(self, directions) -> np.ndarray:
-        """Rotate direction vectors (no translation), shape (N, 3) -> (N, 3)."""
+        """Rotate direction vectors (no translation), shape (N, 3) -> (N, 3).
+
+        Parameters
+        ----------
+        directions : array_like, shape (N, 3) or (3,)
+            Vectors in casting coordinates, any unit; NaN allowed.
+
+        Returns
+        -------
+        ndarray, shape (N, 3)
+            ``R d`` for each vector ``d``, in X-ray coordinates.
+        """
         return rotate(as_points(directions, 3, "directions", allow_nan=True), self.rotation.T)
 
     def inverse(self) -> Pose:
@@ -129,7 +195,18 @@ class Pose:
         return Pose(rt, -rt @ self.translation)
 
     def compose(self, other: Pose) -> Pose:
-        """``self ∘ other``: first ``other``, then ``self``."""
+        """``self ∘ other``: first ``other``, then ``self``.
+
+        Parameters
+        ----------
+        other : Pose
+            The transform applied first.
+
+        Returns
+        -------
+        Pose
+            ``X = R_self (R_other M + t_other) + t_self``; also ``self @ other``.
+        """
         return Pose(self.rotation @ other.rotation,
                     self.rotation @ other.translation + self.translation)
 

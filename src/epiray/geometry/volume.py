@@ -36,14 +36,45 @@ class Box:
         object.__setattr__(self, "upper", tuple(hi.tolist()))
 
     def contains(self, points, margin: float = 0.0) -> np.ndarray:
-        """Whether points (N, 3) mm lie inside, grown by ``margin`` mm; bool (N,)."""
+        """Whether points (N, 3) mm lie inside, grown by ``margin`` mm; bool (N,).
+
+        Parameters
+        ----------
+        points : array_like, shape (N, 3) or (3,)
+            Points in casting coordinates, mm; NaN points are outside.
+        margin : float
+            Growth of the volume on every side, mm (negative: shrink).
+
+        Returns
+        -------
+        ndarray of bool, shape (N,)
+        """
         p = as_points(points, 3, allow_nan=True)
         with np.errstate(invalid="ignore"):
             return ((p >= np.subtract(self.lower, margin)) &
                     (p <= np.add(self.upper, margin))).all(axis=1)
 
     def ray_interval(self, origin, directions) -> np.ndarray:
-        """Depths (N, 2) in mm along rays ``origin + s d`` where they are inside; NaN if missed."""
+        """Depths (N, 2) in mm along rays ``origin + s d`` where they are inside; NaN if missed.
+
+        Parameters
+        ----------
+        origin : array_like, shape (3,) or (N, 3)
+            Start of the rays (the X-ray source), casting coordinates, mm.
+        directions : array_like, shape (N, 3)
+            Directions of the rays; unit vectors for depths in mm.
+
+        Returns
+        -------
+        ndarray, shape (N, 2)
+            ``[near, far]`` depths, mm, ``near`` clipped at 0; NaN where the ray misses the
+            volume or it lies behind the origin.
+
+        Raises
+        ------
+        ValueError
+            When ``directions`` is not (N, 3) or contains NaN or infinite values.
+        """
         o = np.asarray(origin, float).reshape(-1, 3)
         d = as_points(directions, 3, "directions")
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -94,7 +125,19 @@ class Cylinder:
                              f"z {self.z_min}..{self.z_max}")
 
     def contains(self, points, margin: float = 0.0) -> np.ndarray:
-        """Whether points (N, 3) mm lie inside, grown by ``margin`` mm; bool (N,)."""
+        """Whether points (N, 3) mm lie inside, grown by ``margin`` mm; bool (N,).
+
+        Parameters
+        ----------
+        points : array_like, shape (N, 3) or (3,)
+            Points in casting coordinates, mm; NaN points are outside.
+        margin : float
+            Growth of the volume on every side, mm (negative: shrink); the bore shrinks by it.
+
+        Returns
+        -------
+        ndarray of bool, shape (N,)
+        """
         p = as_points(points, 3, allow_nan=True)
         r = np.hypot(p[:, 0] - self.centre[0], p[:, 1] - self.centre[1])
         with np.errstate(invalid="ignore"):
@@ -105,7 +148,26 @@ class Cylinder:
         return inside
 
     def ray_interval(self, origin, directions) -> np.ndarray:
-        """Depths (N, 2) in mm where rays meet the outer cylinder (bore ignored); NaN if missed."""
+        """Depths (N, 2) in mm where rays meet the outer cylinder (bore ignored); NaN if missed.
+
+        Parameters
+        ----------
+        origin : array_like, shape (3,) or (N, 3)
+            Start of the rays (the X-ray source), casting coordinates, mm.
+        directions : array_like, shape (N, 3)
+            Directions of the rays; unit vectors for depths in mm.
+
+        Returns
+        -------
+        ndarray, shape (N, 2)
+            ``[near, far]`` depths, mm, ``near`` clipped at 0; NaN where the ray misses the
+            volume or it lies behind the origin.
+
+        Raises
+        ------
+        ValueError
+            When ``directions`` is not (N, 3) or contains NaN or infinite values.
+        """
         d = as_points(directions, 3, "directions")
         o = np.broadcast_to(np.asarray(origin, float).reshape(-1, 3), d.shape)
         ox, oy = o[:, 0] - self.centre[0], o[:, 1] - self.centre[1]

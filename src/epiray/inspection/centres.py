@@ -17,14 +17,42 @@ FIT_RADIUS_PX = 7
 
 def fit_radius(sigma: float, largest: int) -> int:
     """Half-side of the window fitted to a blob of scale ``sigma`` px: 2.5 ``sigma``, at least
-    ``FIT_RADIUS_PX`` and at most ``largest``, px."""
+    ``FIT_RADIUS_PX`` and at most ``largest``, px.
+
+    Parameters
+    ----------
+    sigma : float
+        Blob scale, px.
+    largest : int
+        Upper bound of the half-side, px.
+
+    Returns
+    -------
+    int
+        Half-side, px.
+    """
     return int(np.clip(np.ceil(2.5 * sigma), FIT_RADIUS_PX, largest))
 
 
 def window_slices(shape: tuple[int, int], gx: int, gy: int, radius: int
                   ) -> tuple[slice, slice] | None:
     """Row and column slices of the ``2 radius + 1`` square window centred on pixel
-    ``(gx, gy)`` of an image of ``shape`` (H, W); None unless it lies wholly inside."""
+    ``(gx, gy)`` of an image of ``shape`` (H, W); None unless it lies wholly inside.
+
+    Parameters
+    ----------
+    shape : tuple of int, (2,)
+        The image's ``(H, W)``, px.
+    gx, gy : int
+        Column (x) and row (y) of the window's centre, px.
+    radius : int
+        Half-side of the window, px.
+
+    Returns
+    -------
+    rows, columns : slice
+        Or None when the window reaches beyond the image.
+    """
     h, w = shape
     if not (radius <= gx < w - radius and radius <= gy < h - radius):
         return None
@@ -33,7 +61,18 @@ def window_slices(shape: tuple[int, int], gx: int, gy: int, radius: int
 
 def window_offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
     """Pixel offsets ``u`` (x), ``v`` (y) from the centre of a ``2 radius + 1`` square
-    window, row by row, each (N,)."""
+    window, row by row, each (N,).
+
+    Parameters
+    ----------
+    radius : int
+        Half-side of the window, px.
+
+    Returns
+    -------
+    u, v : ndarray, (N,)
+        Offsets in x and y, px; ``N = (2 radius + 1)^2``.
+    """
     o = np.arange(-radius, radius + 1, dtype=np.float64)
     v, u = np.meshgrid(o, o, indexing="ij")
     return u.ravel(), v.ravel()
@@ -44,7 +83,21 @@ def background_columns(u: np.ndarray, v: np.ndarray, reference: np.ndarray | Non
     """The background under a blob in a window: a plane and, with the view's flaw-free
     ``reference`` over the window (2-D, finite), the reference and its gradients (its local
     sub-pixel shift, to first order). Columns (N, 3) or (N, 6), for ``u``, ``v`` of
-    :func:`window_offsets`."""
+    :func:`window_offsets`.
+
+    Parameters
+    ----------
+    u, v : ndarray, (N,)
+        Pixel offsets from the window's centre in x and y (:func:`window_offsets`), px.
+    reference : ndarray, (2 radius + 1, 2 radius + 1), optional
+        The flaw-free reference over the window, log units, finite.
+
+    Returns
+    -------
+    ndarray, (N, 3) or (N, 6)
+        Columns ``1, u, v`` and, with ``reference``, ``R, R_x, R_y`` (the reference and its
+        gradients along x and y, per px).
+    """
     columns = [np.ones_like(u), u, v]
     if reference is not None:
         ref_y, ref_x = np.gradient(reference)
@@ -81,6 +134,8 @@ def fit_blob_centre(image: np.ndarray, pixel, sigma: float = 2.0,
         Blob scale (or its starting value), px.
     radius : int
         Half-side of the fitted window, px.
+    iterations : int
+        Largest number of Gauss-Newton steps.
     fit_sigma : bool
         Fit the width too.
     reference : ndarray, (H, W), optional

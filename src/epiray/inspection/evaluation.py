@@ -79,13 +79,22 @@ class BoxScores:
 
     @property
     def recall(self) -> float:
+        """``found / truth``; NaN without ground-truth boxes."""
         return self.found / self.truth if self.truth else float("nan")
 
     @property
     def precision(self) -> float:
+        """``correct / detections``; NaN without detections."""
         return self.correct / self.detections if self.detections else float("nan")
 
     def to_dict(self) -> dict:
+        """The counts and figures as a plain dict.
+
+        Returns
+        -------
+        dict
+            ``truth``, ``found``, ``detections``, ``correct``, ``recall``, ``precision``.
+        """
         return {"truth": self.truth, "found": self.found, "detections": self.detections,
                 "correct": self.correct, "recall": self.recall, "precision": self.precision}
 
@@ -145,13 +154,23 @@ class FlawScores:
 
     @property
     def recall(self) -> float:
+        """``found / truth``; NaN without true flaws."""
         return self.found / self.truth if self.truth else float("nan")
 
     @property
     def precision(self) -> float:
+        """``correct / flaws``; NaN without accepted flaws."""
         return self.correct / self.flaws if self.flaws else float("nan")
 
     def to_dict(self) -> dict:
+        """The counts and figures as a plain dict.
+
+        Returns
+        -------
+        dict
+            ``truth``, ``found``, ``flaws``, ``correct``, ``recall``, ``precision`` and
+            ``errors_mm`` (a list, mm).
+        """
         return {"truth": self.truth, "found": self.found, "flaws": self.flaws,
                 "correct": self.correct, "recall": self.recall, "precision": self.precision,
                 "errors_mm": list(self.errors_mm)}
@@ -193,7 +212,21 @@ def evaluate_flaws(positions: np.ndarray, truth: np.ndarray,
 def ignored_flaws(positions: np.ndarray, ignore: np.ndarray,
                   max_distance_mm: float = FLAW_DISTANCE_MM) -> np.ndarray:
     """Which accepted flaws lie within ``max_distance_mm`` of a true flaw that does not
-    count, (N,) bool (whether they also find one that counts is for the caller)."""
+    count, (N,) bool (whether they also find one that counts is for the caller).
+
+    Parameters
+    ----------
+    positions : array_like, (N, 3)
+        Accepted flaws, mm.
+    ignore : array_like, (I, 3)
+        True flaws that do not count, mm.
+    max_distance_mm : float
+        3-D distance within which an accepted flaw finds a true one, mm.
+
+    Returns
+    -------
+    ndarray of bool, (N,)
+    """
     p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     i = np.asarray(ignore, dtype=np.float64).reshape(-1, 3)
     return (np.linalg.norm(p[:, None] - i[None], axis=2) <= max_distance_mm).any(axis=1)
@@ -254,6 +287,18 @@ def without_boxes(truth: Mapping[int, np.ndarray], ignore: Mapping[int, np.ndarr
                   ) -> dict[int, np.ndarray]:
     """Ground-truth boxes per frame without those in ``ignore`` (the same coordinates,
     to half a pixel).
+
+    Parameters
+    ----------
+    truth : mapping frame -> array (K, 4)
+        Boxes ``[x1, y1, x2, y2]`` per frame, px.
+    ignore : mapping frame -> ndarray (J, 4)
+        The boxes to drop, px (:func:`split_by_size`'s ``ignore``).
+
+    Returns
+    -------
+    dict frame -> ndarray (K', 4)
+        Every frame of ``truth``, with the boxes that remain.
 
     Examples
     --------

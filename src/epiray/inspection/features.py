@@ -117,6 +117,22 @@ def boxes_around(centres: np.ndarray, radius_px: np.ndarray, shape: tuple[int, i
     The half-side is the region's half-contrast radius plus 2 px, within
     ``[min_half, max_half]``.
 
+    Parameters
+    ----------
+    centres : array_like, (K, 2)
+        Region centres ``(x, y)``, px.
+    radius_px : ndarray, (K,)
+        Half-contrast radii (:func:`region_features`' ``radius_px``), px.
+    shape : tuple of int, (2,)
+        The image's ``(H, W)``, px.
+    min_half, max_half : float
+        Bounds of the half-side, px.
+
+    Returns
+    -------
+    ndarray, (K, 4)
+        ``[x1, y1, x2, y2]``, px.
+
     Examples
     --------
     >>> boxes_around(np.array([[10.0, 10.0]]), np.array([3.0]), (100, 100)).tolist()
@@ -131,6 +147,18 @@ def boxes_around(centres: np.ndarray, radius_px: np.ndarray, shape: tuple[int, i
 def clip_boxes(boxes: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """Boxes ``(K, 4)`` ``[x1, y1, x2, y2]`` clipped in place to an image of ``shape``
     ``(H, W)``, and returned.
+
+    Parameters
+    ----------
+    boxes : ndarray, (K, 4)
+        ``[x1, y1, x2, y2]``, px; modified in place.
+    shape : tuple of int, (2,)
+        The image's ``(H, W)``, px.
+
+    Returns
+    -------
+    ndarray, (K, 4)
+        ``boxes`` itself, within ``[0, W - 1]`` in x and ``[0, H - 1]`` in y.
 
     Examples
     --------

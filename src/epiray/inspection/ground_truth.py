@@ -44,7 +44,18 @@ class TruthFlaw:
 
 
 def box_centres(boxes: np.ndarray) -> np.ndarray:
-    """Centres of ``[x1, y1, x2, y2]`` boxes, (K, 4) -> (K, 2) pixels."""
+    """Centres of ``[x1, y1, x2, y2]`` boxes, (K, 4) -> (K, 2) pixels.
+
+    Parameters
+    ----------
+    boxes : array_like, shape (K, 4)
+        ``[x1, y1, x2, y2]``, pixels.
+
+    Returns
+    -------
+    ndarray, shape (K, 2)
+        ``(x, y)``, pixels.
+    """
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
     return (boxes[:, :2] + boxes[:, 2:]) / 2.0
 
@@ -54,6 +65,18 @@ def frame_pairs(series, gap: int) -> list[tuple[int, int]]:
 
     The sequence is taken as closed when its last and first frames are about one rotation
     step apart (C0001's 72 frames: frame 72 and frame 1 are neighbours).
+
+    Parameters
+    ----------
+    series : GDXraySeries
+    gap : int
+        Steps between the two frames of a pair (frame numbers ``gap`` apart).
+
+    Returns
+    -------
+    list of (int, int)
+        ``(a, b)``, ``b`` the frame ``gap`` steps after ``a``; the closing pairs (``a`` among
+        the last frames, ``b`` among the first) at the end.
     """
     frames = series.frames
     pairs = [(a, b) for a, b in zip(frames, frames[gap:], strict=False) if b - a == gap]
@@ -192,7 +215,13 @@ class EpipolarErrors:
     line: np.ndarray
 
     def summary(self) -> dict:
-        """``{"pairs": P, "curve": {"mean", "median", "max"}, "line": {...}}`` in pixels."""
+        """``{"pairs": P, "curve": {"mean", "median", "max"}, "line": {...}}`` in pixels.
+
+        Returns
+        -------
+        dict
+            NaN statistics without correspondences.
+        """
         def stats(values):
             if not len(values):
                 return {"mean": float("nan"), "median": float("nan"), "max": float("nan")}
@@ -215,6 +244,11 @@ def epipolar_errors(series, flaws: list[TruthFlaw], gap: int, linear_model=None
     linear_model : LinearModel, optional
         The linear model to compare with; default the best linear model of the series'
         model over the whole image (:meth:`ProjectionModel.linearized`).
+
+    Returns
+    -------
+    EpipolarErrors
+        One entry per correspondence, flaw by flaw, pairs sorted.
     """
     model = series.model
     linear = linear_model or model.linearized(image_size=series.image_size)

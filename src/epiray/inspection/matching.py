@@ -74,6 +74,16 @@ def consecutive_steps(angles: np.ndarray) -> np.ndarray:
 def rotation_angles(poses: Sequence[Pose]) -> np.ndarray:
     """Rotation angle between every two poses, degrees, shape (F, F).
 
+    Parameters
+    ----------
+    poses : sequence of Pose, length F
+
+    Returns
+    -------
+    ndarray, (F, F)
+        Angle of the relative rotation ``Ra Rb^T`` of each pair, degrees, in [0, 180];
+        symmetric.
+
     Examples
     --------
     >>> p = [Pose.from_manipulator(0, 0, 500, 0, 0, w) for w in (0.0, 0.1)]

@@ -124,6 +124,16 @@ def explain_boxes(tracked: list[dict], where: np.ndarray, series, number: int, p
 def describe_miss(miss: dict) -> str:
     """One line on a missed flaw (an entry of an evaluation row's ``missed``).
 
+    Parameters
+    ----------
+    miss : dict
+        :func:`explain_3d` or :func:`explain_boxes`: ``flaw``, ``frames`` and ``nearest``.
+
+    Returns
+    -------
+    str
+        Without a final newline.
+
     Examples
     --------
     >>> describe_miss({"flaw": "flaw 3", "frames": [8, 21], "nearest": {

@@ -207,7 +207,7 @@ def fit_blob_point(views: ViewSet, images: Sequence[np.ndarray],
     Parameters
     ----------
     views : ViewSet
-    images, references :
+    images, references
         As for :func:`blob_scale`.
     view_ids : array_like of int, (V,)
     start : ndarray, (3,)

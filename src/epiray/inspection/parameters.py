@@ -360,16 +360,50 @@ class InspectionParameters:
 
     def min_score_for(self, with_references: bool) -> float:
         """The score a track needs: ``background_min_score`` against references from copy
-        views, else ``min_score``."""
+        views, else ``min_score``.
+
+        Parameters
+        ----------
+        with_references : bool
+            Whether the views have flaw-free references from copy views.
+
+        Returns
+        -------
+        float
+            Accumulated excess evidence, each view weighted by the rotation it stands for
+            in units of ``score_unit_deg``.
+        """
         return self.background_min_score if with_references else self.min_score
 
     def to_dict(self) -> dict:
-        """The parameters as a plain dict (for results.json)."""
+        """The parameters as a plain dict (for results.json).
+
+        Returns
+        -------
+        dict
+            Field name -> value.
+        """
         return asdict(self)
 
     @classmethod
     def from_dict(cls, values: dict) -> InspectionParameters:
-        """Parameters from a dict; unknown keys raise ``ValueError``."""
+        """Parameters from a dict; unknown keys raise ``ValueError``.
+
+        Parameters
+        ----------
+        values : dict
+            Field name -> value (:meth:`to_dict`'s output, or some of its entries); the
+            fields left out keep their defaults.
+
+        Returns
+        -------
+        InspectionParameters
+
+        Raises
+        ------
+        ValueError
+            Naming the unknown keys.
+        """
         known = {f.name for f in fields(cls)}
         unknown = set(values) - known
         if unknown:
@@ -471,7 +505,18 @@ def volume_from_dict(data: dict) -> Box | Cylinder:
 
 
 def volume_to_dict(volume: Box | Cylinder) -> dict:
-    """The inverse of :func:`volume_from_dict`."""
+    """The inverse of :func:`volume_from_dict`.
+
+    Parameters
+    ----------
+    volume : Box or Cylinder
+
+    Returns
+    -------
+    dict
+        ``{"box": {...}}`` or ``{"cylinder": {...}}``, mm; a cylinder's ``centre`` and
+        ``inner_radius`` always written.
+    """
     if isinstance(volume, Box):
         return {"box": {"lower": list(volume.lower), "upper": list(volume.upper)}}
     return {"cylinder": {"radius": volume.radius, "z_min": volume.z_min, "z_max": volume.z_max,

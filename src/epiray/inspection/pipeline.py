@@ -81,13 +81,29 @@ class InspectionResult:
 
     def is_predicted(self, frame: int) -> np.ndarray:
         """Whether each of a frame's boxes is predicted, bool (K,) (all False where
-        :attr:`detection_predicted` has no entry for the frame)."""
+        :attr:`detection_predicted` has no entry for the frame).
+
+        Parameters
+        ----------
+        frame : int
+            One of :attr:`frames`.
+
+        Returns
+        -------
+        ndarray of bool, (K,)
+            Aligned with ``detections[frame]``.
+        """
         return self.detection_predicted.get(frame, np.zeros(len(self.detections[frame]), bool))
 
     def refused(self) -> list[Track]:
         """The refined tracks that were not accepted, strongest first: what the multiple-view
         verification took for false alarms, each with its ``reason``. Only tracks with a
-        3-D point and at least two views; their ``views`` index :attr:`frames`."""
+        3-D point and at least two views; their ``views`` index :attr:`frames`.
+
+        Returns
+        -------
+        list of Track
+        """
         refused = [t for t in self.tracks if not t.accepted and len(t.views) >= 2
                    and np.isfinite(t.position).all()]
         return sorted(refused, key=lambda t: -t.score)
@@ -182,9 +198,19 @@ def single_view_boxes(image: np.ndarray, frame: FrameEvidence,
                       params: InspectionParameters) -> tuple[np.ndarray, dict]:
     """Boxes and features of the potential flaws of one frame.
 
+    Parameters
+    ----------
+    image : ndarray, (H, W)
+        The grey image (as read).
+    frame : FrameEvidence
+        Its single-view analysis (:func:`~epiray.inspection.potential.analyse_frame`).
+    params : InspectionParameters
+        ``single_evidence``: the peaks kept.
+
     Returns
     -------
     boxes : ndarray, (K, 4)
+        ``[x1, y1, x2, y2]``, px (:func:`~epiray.inspection.features.boxes_around`).
     features : dict of ndarray (K, ...)
         See :func:`epiray.inspection.features.region_features`, plus ``evidence``.
     """

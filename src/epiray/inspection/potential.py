@@ -188,10 +188,22 @@ class FrameEvidence:
 
     @property
     def shape(self) -> tuple[int, int]:
+        """The frame's ``(H, W)``, px."""
         return self.mask.shape
 
     def evidence(self, values: np.ndarray) -> np.ndarray:
-        """Evidence ``-log10 P(response >= value)`` of response values (any shape)."""
+        """Evidence ``-log10 P(response >= value)`` of response values (any shape).
+
+        Parameters
+        ----------
+        values : array_like, any shape
+            Normalised blob responses (as :attr:`response`).
+
+        Returns
+        -------
+        ndarray, the shape of ``values``
+            Interpolated in :attr:`levels`, within 0 and ``MAX_EVIDENCE``.
+        """
         return np.interp(values, self.levels, _TAILS[: len(self.levels)])
 
     def _on_image(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -205,14 +217,34 @@ class FrameEvidence:
         return ok, np.rint(points[ok]).astype(np.intp)
 
     def sample(self, points: np.ndarray) -> np.ndarray:
-        """Evidence at pixels ``(N, 2)`` (max over the tolerance square); 0 off the image."""
+        """Evidence at pixels ``(N, 2)`` (max over the tolerance square); 0 off the image.
+
+        Parameters
+        ----------
+        points : array_like, (N, 2)
+            ``(x, y)``, px, rounded to the nearest pixel; NaN counts as off the image.
+
+        Returns
+        -------
+        ndarray, (N,)
+        """
         ok, index = self._on_image(points)
         out = np.zeros(len(ok))
         out[ok] = self.evidence(self.dilated[index[:, 1], index[:, 0]])
         return out
 
     def in_mask(self, points: np.ndarray) -> np.ndarray:
-        """Whether pixels ``(N, 2)`` fall on casting pixels, bool (N,); False off the image."""
+        """Whether pixels ``(N, 2)`` fall on casting pixels, bool (N,); False off the image.
+
+        Parameters
+        ----------
+        points : array_like, (N, 2)
+            ``(x, y)``, px, rounded to the nearest pixel; NaN counts as off the image.
+
+        Returns
+        -------
+        ndarray of bool, (N,)
+        """
         ok, index = self._on_image(points)
         out = np.zeros(len(ok), bool)
         out[ok] = self.mask[index[:, 1], index[:, 0]]
@@ -220,7 +252,17 @@ class FrameEvidence:
 
     def sample_in_mask(self, points: np.ndarray) -> np.ndarray:
         """Evidence at pixels ``(N, 2)`` as :meth:`sample`, NaN where they fall off the
-        casting (:meth:`in_mask` False), (N,)."""
+        casting (:meth:`in_mask` False), (N,).
+
+        Parameters
+        ----------
+        points : array_like, (N, 2)
+            ``(x, y)``, px, rounded to the nearest pixel; NaN counts as off the image.
+
+        Returns
+        -------
+        ndarray, (N,)
+        """
         ok, index = self._on_image(points)
         out = np.full(len(ok), np.nan)
         rows, cols = index[:, 1], index[:, 0]
@@ -260,6 +302,11 @@ def evidence_levels(samples: np.ndarray, *, extrapolate: bool = False) -> np.nda
         Beyond ``_TAIL_FIT[1]``, take the exponential tail fitted between the two levels of
         ``_TAIL_FIT`` where it lies below the empirical level (more evidence), as against
         references, where the strongest responses are the flaws themselves.
+
+    Returns
+    -------
+    ndarray, (81,) or (1,)
+        Non-decreasing response levels, one per evidence step.
 
     Examples
     --------

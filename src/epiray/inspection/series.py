@@ -34,11 +34,20 @@ def series_volume(series: GDXraySeries) -> tuple[Box | Cylinder, str]:
     optionally ``"symmetry_order": n`` for a part that repeats every 360/n degrees),
     then the documented C0001 volume for a series named C0001, then a generic cylinder.
 
+    Parameters
+    ----------
+    series : GDXraySeries
+
     Returns
     -------
     volume : Box or Cylinder
     source : str
         A short description for messages and results.
+
+    Raises
+    ------
+    ValueError
+        When casting_volume.json cannot be read or is not a casting volume, naming the file.
     """
     path = Path(series.path) / VOLUME_FILE
     if path.is_file():

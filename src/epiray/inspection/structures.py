@@ -28,6 +28,22 @@ def symmetric_copies(point: np.ndarray, order: int, centre=(0.0, 0.0), steps=Non
     ``steps``: the symmetry steps ``k`` to rotate by, ``k 360 / order`` degrees each
     (default ``1 .. order - 1``, all the other copies).
 
+    Parameters
+    ----------
+    point : ndarray, (3,)
+        Casting coordinates, mm.
+    order : int
+        The part repeats every ``360 / order`` degrees.
+    centre : array_like, (2,)
+        ``(X, Y)`` of the axis, mm.
+    steps : sequence of int, length S, optional
+        Symmetry steps, negative ones turning the other way.
+
+    Returns
+    -------
+    ndarray, (S, 3)
+        Casting coordinates, mm (``z`` that of ``point``).
+
     Examples
     --------
     >>> np.round(symmetric_copies(np.array([10.0, 0.0, 5.0]), 4), 6).tolist()

@@ -73,6 +73,7 @@ class Track:
 
     @property
     def rms_px(self) -> float:
+        """RMS of :attr:`residuals`, px; NaN without views."""
         return float(np.sqrt(np.mean(self.residuals ** 2))) if len(self.residuals) else np.nan
 
 
@@ -81,6 +82,19 @@ def view_weights(angles: np.ndarray, unit_deg: float) -> np.ndarray:
 
     Half the angle to the previous view plus half to the next (the whole step at the ends),
     so that accumulated evidence means the same for 5 and 10 degree sequences.
+
+    Parameters
+    ----------
+    angles : ndarray, (F, F)
+        Rotation between every two views, degrees
+        (:func:`~epiray.inspection.matching.rotation_angles`), in frame order.
+    unit_deg : float
+        Rotation of weight 1, degrees (``score_unit_deg``).
+
+    Returns
+    -------
+    ndarray, (F,)
+        Ones for fewer than two views.
 
     Examples
     --------
@@ -104,6 +118,22 @@ def score_hypotheses(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses
     Each view's excess evidence ``max(e - evidence_floor, 0)`` at the projection is weighted
     by :func:`view_weights`; only views within ``window_angle_deg`` of the hypothesis' seed
     view count.
+
+    Parameters
+    ----------
+    views : ViewSet
+        The sequence's views (F).
+    frames : sequence of FrameEvidence, length F
+    hypotheses : Hypotheses
+        P hypotheses (:func:`~epiray.inspection.matching.match_pairs`).
+    angles : ndarray, (F, F)
+        Rotation angles between views, degrees.
+    params : InspectionParameters
+        ``evidence_floor``, ``score_unit_deg`` and ``window_angle_deg``.
+
+    Returns
+    -------
+    ndarray, (P,)
     """
     score = np.zeros(len(hypotheses))
     if len(hypotheses) == 0:
@@ -289,6 +319,21 @@ def completeness(views: ViewSet, frames: Sequence[FrameEvidence], track: Track,
     structure is patchy. A view counts only when the point lies at least ``margin_px`` inside
     the mask (see :func:`inside_mask`): a flaw at the mask's edge is half cut off and need
     not be detected there.
+
+    Parameters
+    ----------
+    views : ViewSet
+        The sequence's views (F).
+    frames : sequence of FrameEvidence, length F
+    track : Track
+        With at least one view.
+    margin_px : float
+        As :func:`inside_mask`, px.
+
+    Returns
+    -------
+    float
+        In [0, 1].
     """
     span = np.arange(int(track.views.min()), int(track.views.max()) + 1)
     x = views.project(track.position[None], span)[:, 0]
@@ -372,6 +417,34 @@ def track_flaws(views: ViewSet, frames: Sequence[FrameEvidence], hypotheses: Hyp
     flaw (:func:`~epiray.inspection.structures.contrast_beside_copies`) is no ghost. A
     track's symmetric copy at one of ``known_flaws`` (points, mm) does not make it a
     structure.
+
+    Parameters
+    ----------
+    views : ViewSet
+        The sequence's views (F).
+    frames : sequence of FrameEvidence, length F
+    hypotheses : Hypotheses
+        P hypotheses (:func:`~epiray.inspection.matching.match_pairs`).
+    scores : ndarray, (P,)
+        Their :func:`score_hypotheses`; those under ``params.candidate_fraction`` of the
+        score a track needs are not refined.
+    angles : ndarray, (F, F)
+        Rotation angles between views, degrees.
+    volume : Box or Cylinder
+        The casting, casting coordinates, mm.
+    params : InspectionParameters
+    images : sequence of ndarray (H, W), length F, optional
+        The images the final centres are fitted in.
+    with_references : bool
+        The evidence and ``images`` are differences to references from symmetric copies;
+        the score needed is ``params.background_min_score``.
+    raw_images, mean_references : sequence of ndarray (H, W), length F, optional
+        The images as read, and per view the mean log image of its aligned copies (or None).
+    log_images, backgrounds : sequence, length F, optional
+        Every view's log image and SymmetricBackground (or None), for the ghost test.
+    known_flaws : ndarray, (K, 3), optional
+        Points of flaws found before, mm. This and the six above go on to
+        :func:`~epiray.inspection.verification.verify_tracks`.
 
     Returns
     -------

@@ -191,7 +191,28 @@ def joint_refit(views: ViewSet, raw_images: Sequence[np.ndarray],
                 params: InspectionParameters) -> tuple[np.ndarray, np.ndarray]:
     """:func:`joint_point` from a flaw's per-view point, and the residuals of its per-view
     centres ``pixels`` (V, 2) against it (V,), px; the per-view ``position`` and
-    ``residuals`` unchanged where the joint fit is refused."""
+    ``residuals`` unchanged where the joint fit is refused.
+
+    Parameters
+    ----------
+    views : ViewSet
+    raw_images, mean_references, view_indices, params
+        As :func:`joint_point`.
+    pixels : ndarray, (V, 2)
+        The flaw's per-view centres, px.
+    position : ndarray, (3,)
+        The point triangulated from them, casting coordinates, mm (``joint_point``'s
+        ``start``).
+    residuals : ndarray, (V,)
+        Their residuals against ``position``, px.
+
+    Returns
+    -------
+    position : ndarray, (3,)
+        Casting coordinates, mm.
+    residuals : ndarray, (V,)
+        Of ``pixels`` against it, px.
+    """
     joint = joint_point(views, raw_images, mean_references, view_indices, position, params)
     if joint is None:
         return position, residuals

@@ -55,6 +55,11 @@ class ViewSet:
             Casting coordinates, mm.
         views : array_like of int, optional
             View indices (default: all).
+
+        Returns
+        -------
+        ndarray, (V, N, 2)
+            ``(x, y)``, px.
         """
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         mats = self.matrices if views is None else self.matrices[np.asarray(views, int)]
@@ -259,6 +264,23 @@ class ViewSet:
         a few views whose centre is pulled off by a neighbouring edge would shift the point
         by millimetres under plain least squares; the robust weights let the consistent
         majority of the views decide.
+
+        Parameters
+        ----------
+        views : ndarray of int, (V,)
+        pixels : ndarray, (V, 2)
+            The point's centre in each view, px.
+        start : ndarray, (3,)
+            Initial point, mm.
+        scale_px : float
+            Residual at which a view's weight halves, px.
+        rounds : int
+            Reweighting rounds after the unweighted :meth:`refine`.
+
+        Returns
+        -------
+        point : ndarray, (3,), mm
+        residuals : ndarray, (V,), px
 
         Examples
         --------

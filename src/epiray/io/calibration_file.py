@@ -47,7 +47,20 @@ def _pose_dict(pose: Pose) -> dict:
 
 
 def calibration_to_dict(calibration) -> dict:
-    """The JSON document of a :class:`~epiray.calibration.PlateCalibration`."""
+    """The JSON document of a :class:`~epiray.calibration.PlateCalibration`.
+
+    Parameters
+    ----------
+    calibration : PlateCalibration
+        A calibration from one plate image.
+
+    Returns
+    -------
+    dict
+        calib.json's content: format and version, the model, the requested fit's parameters,
+        covariance and residuals, the plate pose and plate, the other fits' statistics and
+        one entry per hole.
+    """
     holes = calibration.holes
     fit = calibration.fit
     return {
@@ -147,6 +160,20 @@ def export_hyperbolic_model(path, model) -> None:
     """Write a hyperbolic model (or a calibration holding one) as GDXray's HyperbolicModel.txt.
 
     GDXray's file has no mount: a model with a non-identity ``mount`` is refused.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to write.
+    model : HyperbolicModel or Calibration
+        The model, or any object whose ``.model`` is one.
+
+    Raises
+    ------
+    ValueError
+        When the model is not hyperbolic or its ``mount`` is not the identity.
+    OSError
+        When the folder of ``path`` does not exist.
     """
     model = getattr(model, "model", model)
     if not isinstance(model, HyperbolicModel):
@@ -158,5 +185,22 @@ def export_hyperbolic_model(path, model) -> None:
 
 
 def import_hyperbolic_model(path) -> HyperbolicModel:
-    """Read GDXray's HyperbolicModel.txt."""
+    """Read GDXray's HyperbolicModel.txt.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to read.
+
+    Returns
+    -------
+    HyperbolicModel
+        With the identity ``mount``.
+
+    Raises
+    ------
+    SeriesFormatError
+        A ValueError naming the file, when it is missing, does not hold 8 numbers or they
+        are not a valid model.
+    """
     return read_hyperbolic_model(Path(path))

@@ -27,6 +27,24 @@ KIND_PLURALS = {"pore": "pores", "shrinkage": "shrinkage clusters"}
 def write_flaws(path, flaws: list[dict]) -> None:
     """Write flaw records atomically (see the module notes for the fields).
 
+    Parameters
+    ----------
+    path : str or Path
+        The file to write, usually flaws.json.
+    flaws : list of dict
+        Records with ``id``, ``position_mm`` (3 values) and ``size_mm``; ``kind`` (default
+        ``"pore"``), ``frames``, ``equivalent_diameter_mm`` and ``boxes`` (4 values each)
+        optional.
+
+    Raises
+    ------
+    KeyError
+        When a record lacks ``id``, ``position_mm`` or ``size_mm``.
+    ValueError
+        When ``position_mm`` does not have 3 values or a box 4, or a value is not a number.
+    OSError
+        When the folder of ``path`` does not exist.
+
     Examples
     --------
     >>> import tempfile, pathlib
@@ -59,8 +77,21 @@ def write_flaws(path, flaws: list[dict]) -> None:
 def read_flaws(path) -> list[dict]:
     """Read flaws.json, checking each record.
 
+    Parameters
+    ----------
+    path : str or Path
+        The file to read.
+
+    Returns
+    -------
+    list of dict
+        The records, numbers converted (``frames`` as int, the rest float), ``kind``
+        ``"pore"`` and ``frames`` empty where missing.
+
     Raises
     ------
+    OSError
+        When the file does not exist.
     ValueError
         Naming the file and the record when a field is missing or malformed.
     """

@@ -54,7 +54,24 @@ def _read_table(path: Path, columns: int | None) -> np.ndarray:
 
 
 def read_hyperbolic_model(path) -> HyperbolicModel:
-    """Read GDXray's HyperbolicModel.txt (8 values: alpha u0 v0 f a b kx ky)."""
+    """Read GDXray's HyperbolicModel.txt (8 values: alpha u0 v0 f a b kx ky).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to read.
+
+    Returns
+    -------
+    HyperbolicModel
+        With the identity ``mount``.
+
+    Raises
+    ------
+    SeriesFormatError
+        Naming the file (and line), when it is missing, a value is not a finite number, there
+        are not 8 values or they are not a valid model.
+    """
     path = Path(path)
     values = _read_table(path, None).ravel()
     if values.size != 8:
@@ -67,17 +84,45 @@ def read_hyperbolic_model(path) -> HyperbolicModel:
 
 
 def read_manipulator_positions(path) -> np.ndarray:
-    """Read ManipulatorPosition.txt: row p = tx ty tz wx wy wz (mm, rad), shape (P, 6)."""
+    """Read ManipulatorPosition.txt: row p = tx ty tz wx wy wz (mm, rad), shape (P, 6).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to read.
+
+    Returns
+    -------
+    ndarray, shape (P, 6)
+        Row ``p - 1`` is the pose of frame ``p``; (0, 6) for a file without rows.
+
+    Raises
+    ------
+    SeriesFormatError
+        Naming the file and line, when it is missing, or a row has not 6 finite numbers.
+    """
     return _read_table(Path(path), 6)
 
 
 def read_ground_truth(path) -> dict[int, np.ndarray]:
     """Read ground_truth.txt (``frame x1 x2 y1 y2``, 1-based) as epiray boxes per frame.
 
+    Parameters
+    ----------
+    path : str or Path
+        The file to read.
+
     Returns
     -------
     dict
         frame -> ndarray (K, 4) of ``[x1, y1, x2, y2]``, 0-based pixels.
+
+    Raises
+    ------
+    SeriesFormatError
+        Naming the file and line (or row), when it is missing, a row has not 5 finite
+        numbers, its frame is not a whole number >= 1, or its box has ``x2 < x1`` or
+        ``y2 < y1``.
     """
     path = Path(path)
     table = _read_table(path, 5)
@@ -91,18 +136,61 @@ def read_ground_truth(path) -> dict[int, np.ndarray]:
 
 
 def write_hyperbolic_model(path, model: HyperbolicModel) -> None:
-    """Write a model as GDXray's HyperbolicModel.txt."""
+    """Write a model as GDXray's HyperbolicModel.txt.
+
+    The ``mount`` is not written (:func:`~epiray.io.calibration_file.export_hyperbolic_model`
+    refuses a model that has one).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to write.
+    model : HyperbolicModel
+        Its 8 parameters are written one per line.
+
+    Raises
+    ------
+    OSError
+        When the folder of ``path`` does not exist.
+    """
     write_text_atomic(Path(path), "".join(f"{v:16.7e}\n" for v in model.parameters))
 
 
 def write_manipulator_positions(path, poses: Sequence[Pose]) -> None:
-    """Write poses as ManipulatorPosition.txt rows ``tx ty tz wx wy wz``."""
+    """Write poses as ManipulatorPosition.txt rows ``tx ty tz wx wy wz``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to write.
+    poses : sequence of Pose
+        Pose of frame ``p`` at index ``p - 1``; written in mm and radians.
+
+    Raises
+    ------
+    OSError
+        When the folder of ``path`` does not exist.
+    """
     rows = [" ".join(f"{v:16.7e}" for v in pose.to_manipulator()) for pose in poses]
     write_text_atomic(Path(path), "\n".join(rows) + "\n")
 
 
 def write_ground_truth(path, boxes: dict[int, np.ndarray]) -> None:
-    """Write epiray boxes ``{frame: (K, 4) [x1, y1, x2, y2]}`` as GDXray ground_truth.txt."""
+    """Write epiray boxes ``{frame: (K, 4) [x1, y1, x2, y2]}`` as GDXray ground_truth.txt.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to write.
+    boxes : dict
+        frame -> array_like (K, 4) of ``[x1, y1, x2, y2]``, 0-based pixels; written as
+        1-based ``frame x1 x2 y1 y2`` rows in frame order.
+
+    Raises
+    ------
+    OSError
+        When the folder of ``path`` does not exist.
+    """
     lines = []
     for frame in sorted(boxes):
         for x1, y1, x2, y2 in np.asarray(boxes[frame]).reshape(-1, 4):
@@ -145,7 +233,22 @@ class GDXraySeries:
         return self.truth is not None
 
     def pose(self, frame: int) -> Pose:
-        """The manipulator pose of a frame: row ``frame`` of ManipulatorPosition.txt."""
+        """The manipulator pose of a frame: row ``frame`` of ManipulatorPosition.txt.
+
+        Parameters
+        ----------
+        frame : int
+            Frame number, 1-based.
+
+        Returns
+        -------
+        Pose
+
+        Raises
+        ------
+        SeriesFormatError
+            When the file has no row ``frame``.
+        """
         if not 1 <= frame <= len(self.positions):
             raise SeriesFormatError(
                 f"{self.path / POSES_FILE}: no row {frame} for frame {frame} "
@@ -153,17 +256,66 @@ class GDXraySeries:
         return Pose.from_manipulator(*self.positions[frame - 1])
 
     def poses(self, frames: Sequence[int] | None = None) -> list[Pose]:
-        """Poses of several frames (all frames by default)."""
+        """Poses of several frames (all frames by default).
+
+        Parameters
+        ----------
+        frames : sequence of int, optional
+            Frame numbers; default :attr:`frames`.
+
+        Returns
+        -------
+        list of Pose
+            In the order of ``frames``.
+
+        Raises
+        ------
+        SeriesFormatError
+            When ManipulatorPosition.txt has no row for one of the frames.
+        """
         return [self.pose(f) for f in (self.frames if frames is None else frames)]
 
     def ground_truth(self, frame: int) -> np.ndarray:
-        """Ground-truth boxes of a frame, ``(K, 4)`` ``[x1, y1, x2, y2]``, 0-based pixels."""
+        """Ground-truth boxes of a frame, ``(K, 4)`` ``[x1, y1, x2, y2]``, 0-based pixels.
+
+        Parameters
+        ----------
+        frame : int
+            Frame number, 1-based.
+
+        Returns
+        -------
+        ndarray, shape (K, 4)
+            (0, 4) for a frame without boxes.
+
+        Raises
+        ------
+        SeriesFormatError
+            When the series has no ground_truth.txt.
+        """
         if self.truth is None:
             raise SeriesFormatError(f"{self.path / TRUTH_FILE}: the series has no ground truth")
         return self.truth.get(frame, np.zeros((0, 4)))
 
     def image(self, frame: int) -> np.ndarray:
-        """The image of a frame, read from disk on each call (uint8 or uint16)."""
+        """The image of a frame, read from disk on each call (uint8 or uint16).
+
+        Parameters
+        ----------
+        frame : int
+            Frame number, 1-based.
+
+        Returns
+        -------
+        ndarray, shape (rows, columns)
+
+        Raises
+        ------
+        KeyError
+            When the folder has no image for ``frame``.
+        ImageReadError
+            When the image cannot be read (see :func:`~epiray.io.images.read_image`).
+        """
         if frame not in self.files:
             raise KeyError(f"{self.path}: no image for frame {frame}")
         return read_image(self.files[frame])
@@ -181,6 +333,15 @@ def load_gdxray(path) -> GDXraySeries:
     The folder holds ``NAME_0001.png ...``, ``HyperbolicModel.txt``,
     ``ManipulatorPosition.txt`` and optionally ``ground_truth.txt``. Frame numbers come from the
     file names; images are read lazily by :meth:`GDXraySeries.image`.
+
+    Parameters
+    ----------
+    path : str or Path
+        The series folder.
+
+    Returns
+    -------
+    GDXraySeries
 
     Raises
     ------

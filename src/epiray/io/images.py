@@ -19,6 +19,16 @@ def read_image(path) -> np.ndarray:
 
     Colour images are converted to grey. TIFF files go through tifffile.
 
+    Parameters
+    ----------
+    path : str or Path
+        The image file.
+
+    Returns
+    -------
+    ndarray, shape (rows, columns)
+        uint8 or uint16 grey values.
+
     Raises
     ------
     ImageReadError
@@ -54,6 +64,21 @@ def write_image(path, image: np.ndarray) -> None:
 
     The file is written to a temporary name in the same folder and renamed, so a failure
     never leaves a partial image behind.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to write; ``.tif``/``.tiff`` through tifffile, any other suffix through
+        OpenCV.
+    image : ndarray, shape (rows, columns)
+        uint8 or uint16 grey values.
+
+    Raises
+    ------
+    ValueError
+        When ``image`` is not a 2-D uint8 or uint16 array.
+    OSError
+        When the folder of ``path`` does not exist or OpenCV cannot encode the image.
     """
     path = Path(path)
     image = np.asarray(image)

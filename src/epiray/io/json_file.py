@@ -15,6 +15,11 @@ def read_json(path, what: str = "JSON file"):
     what : str
         What the file should be, for the messages (``"calibration file"``...).
 
+    Returns
+    -------
+    object
+        The parsed value (dict, list, str, number, bool or None).
+
     Raises
     ------
     OSError

@@ -114,6 +114,18 @@ def results_to_dict(result, *, mode: str = "tracked", series: str = "",
 def write_results(path, document: dict) -> None:
     """Write a results document atomically (temporary file + rename).
 
+    Parameters
+    ----------
+    path : str or Path
+        The file to write, usually results.json.
+    document : dict
+        JSON-serialisable, e.g. from :func:`results_to_dict`.
+
+    Raises
+    ------
+    OSError
+        When the folder of ``path`` does not exist.
+
     Examples
     --------
     >>> import tempfile, pathlib
@@ -129,6 +141,11 @@ def write_results(path, document: dict) -> None:
 def read_results(path) -> dict:
     """Read and check a results.json.
 
+    Parameters
+    ----------
+    path : str or Path
+        The file to read.
+
     Returns
     -------
     dict
@@ -137,6 +154,8 @@ def read_results(path) -> dict:
 
     Raises
     ------
+    OSError
+        When the file does not exist.
     ValueError
         Naming the file and the entry that is malformed.
     """
@@ -177,6 +196,17 @@ def read_results(path) -> dict:
 
 def detections_by_frame(document: dict) -> dict[int, np.ndarray]:
     """Boxes ``{frame: (K, 4)}`` of a results document.
+
+    Parameters
+    ----------
+    document : dict
+        A results document (:func:`read_results`, :func:`results_to_dict`).
+
+    Returns
+    -------
+    dict
+        frame -> float64 ndarray (K, 4) of ``[x1, y1, x2, y2]``, 0-based pixels; frames
+        without detections are absent.
 
     Examples
     --------

@@ -84,7 +84,18 @@ def _unsharpness(calibration) -> str:
 
 
 def calibration_report_html(calibration, *, image_size=None) -> str:
-    """The HTML text of a calibration report (self-contained, figure embedded as PNG)."""
+    """The HTML text of a calibration report (self-contained, figure embedded as PNG).
+
+    Parameters
+    ----------
+    calibration : PlateCalibration
+    image_size : tuple of int, optional
+        ``(width, height)`` of the residual figure's axes, px (:func:`residual_figure`).
+
+    Returns
+    -------
+    str
+    """
     fig = residual_figure(calibration, image_size=image_size)
     compare = [(k, f"{f.rms:.4f}", f"{f.max:.4f}", f"{f.statistics()['rms_inliers_px']:.4f}",
                 int(f.outliers.sum()), len(f.residuals)) for k, f in calibration.fits.items()]

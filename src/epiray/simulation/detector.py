@@ -99,7 +99,22 @@ class Detector:
 
     @classmethod
     def ideal(cls, bits: int = 16) -> Detector:
-        """No blur, no noise, no field of view: grey = 65535 * transmission (16-bit)."""
+        """No blur, no noise, no field of view: grey = 65535 * transmission (16-bit).
+
+        Parameters
+        ----------
+        bits : {8, 16}
+            Output depth (8: grey = 255 * transmission).
+
+        Returns
+        -------
+        Detector
+
+        Raises
+        ------
+        ValueError
+            When ``bits`` is not 8 or 16.
+        """
         return cls(focal_spot_mm=0.0, intensifier_sigma_px=0.0, photons_per_pixel=np.inf,
                    read_noise=0.0, fov_radius_px=None, falloff=0.0, glare=0.0, dark=0.0,
                    white=255.0, gamma=1.0, bits=bits)
@@ -114,14 +129,43 @@ class Detector:
         return 255.0 if self.bits == 8 else 65535.0
 
     def focal_sigma_px(self, f_mm: float, object_distance_mm: float, px_per_mm: float) -> float:
-        """Gaussian sigma (pixels) of the focal-spot unsharpness for an object distance."""
+        """Gaussian sigma (pixels) of the focal-spot unsharpness for an object distance.
+
+        The geometric unsharpness ``U = focal_spot_mm (f - z) / z`` on the detector is taken
+        as the blur's FWHM.
+
+        Parameters
+        ----------
+        f_mm : float
+            f: source-to-detector distance, mm.
+        object_distance_mm : float
+            z: source-to-object distance, mm.
+        px_per_mm : float
+            Pixels per mm on the detector.
+
+        Returns
+        -------
+        float
+            Sigma, px; 0 for ``z <= 0`` or ``z >= f``.
+        """
         if object_distance_mm <= 0:
             return 0.0
         unsharpness = self.focal_spot_mm * (f_mm - object_distance_mm) / object_distance_mm
         return max(unsharpness, 0.0) * px_per_mm / 2.3548
 
     def field_of_view(self, image_size) -> np.ndarray:
-        """The field-of-view gain image: soft circular mask times fall-off, (rows, cols)."""
+        """The field-of-view gain image: soft circular mask times fall-off, (rows, cols).
+
+        Parameters
+        ----------
+        image_size : tuple of int
+            ``(width, height)``, pixels.
+
+        Returns
+        -------
+        ndarray, shape (height, width), float64
+            Gain in [0, 1]; all ones when :attr:`fov_radius_px` is None.
+        """
         w, h = image_size
         if self.fov_radius_px is None:
             return np.ones((h, w))

@@ -105,13 +105,29 @@ class Dust(Phantom):
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned bounding box ``(low (3,), high (3,))`` of the particles, mm.
+
+        Both zeros when there are no particles.
+        """
         if len(self) == 0:
             return np.zeros(3), np.zeros(3)
         ext = np.column_stack([self.radii, self.radii, self.half_heights])
         return (self.centres - ext).min(axis=0), (self.centres + ext).max(axis=0)
 
     def interior_points(self, n: int = 64) -> np.ndarray:
-        """Centres plus points just inside each particle's boundary, (D * (n + 1), 3) mm."""
+        """Centres plus points just inside each particle's boundary, (D * (n + 1), 3) mm.
+
+        Parameters
+        ----------
+        n : int
+            Boundary points per particle (a Fibonacci lattice of the sphere; for discs pushed
+            out onto the rim and faces).
+
+        Returns
+        -------
+        ndarray, shape (D * (n + 1), 3)
+            Particle by particle: its centre, then its n boundary points, mm.
+        """
         unit = np.vstack([np.zeros(3), _sphere_points(n)])
         if self.shape == "disc":  # pushed out onto the unit cylinder: rim and faces
             reach = np.maximum(np.hypot(unit[:, 0], unit[:, 1]), np.abs(unit[:, 2]))
@@ -181,6 +197,22 @@ class Dust(Phantom):
         return out
 
     def contains(self, points) -> np.ndarray:
+        """Boolean mask (N,) of points (N, 3) mm strictly inside a particle.
+
+        Parameters
+        ----------
+        points : array_like, shape (N, 3) or (3,)
+            Phantom coordinates, mm.
+
+        Returns
+        -------
+        ndarray of bool, shape (N,)
+
+        Raises
+        ------
+        ValueError
+            When ``points`` is not of shape (N, 3) or (3,), or holds NaN or infinite values.
+        """
         p = as_points(points, 3)
         inside = np.zeros(len(p), bool)
         for c, r, h in zip(self.centres, self.radii, self.half_heights, strict=True):
@@ -278,6 +310,7 @@ class Assembly(Phantom):
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned bounding box ``(low (3,), high (3,))`` of all the parts, mm."""
         lows, highs = zip(*(p.bounds for p in self.parts), strict=True)
         return np.min(lows, axis=0), np.max(highs, axis=0)
 
@@ -292,6 +325,22 @@ class Assembly(Phantom):
         return list(merged.items())
 
     def contains(self, points) -> np.ndarray:
+        """Boolean mask (N,) of points (N, 3) mm inside any part.
+
+        Parameters
+        ----------
+        points : array_like, shape (N, 3) or (3,)
+            Phantom coordinates, mm.
+
+        Returns
+        -------
+        ndarray of bool, shape (N,)
+
+        Raises
+        ------
+        ValueError
+            When ``points`` is not of shape (N, 3) or (3,), or holds NaN or infinite values.
+        """
         p = as_points(points, 3)
         return np.logical_or.reduce([part.contains(p) for part in self.parts])
 

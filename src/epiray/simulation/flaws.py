@@ -86,11 +86,41 @@ class Void:
         return float(self.semi_axes.max())
 
     def surface(self, n: int = 400) -> np.ndarray:
-        """n points on the void's surface, part coordinates, (n, 3) mm."""
+        """n points on the void's surface, part coordinates, (n, 3) mm.
+
+        Parameters
+        ----------
+        n : int
+            Number of points (a Fibonacci lattice of the unit sphere, mapped onto the void).
+
+        Returns
+        -------
+        ndarray, shape (n, 3)
+            mm.
+        """
         return self.centre + (_sphere_points(n) * self.semi_axes) @ self.rotation.T
 
     def chords(self, origin, directions) -> np.ndarray:
-        """Length of each ray inside the void, (N,) mm."""
+        """Length of each ray inside the void, (N,) mm.
+
+        Parameters
+        ----------
+        origin : array_like, shape (3,)
+            Common origin of the rays (the X-ray source), part coordinates, mm.
+        directions : array_like, shape (N, 3)
+            Unit directions.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            Chord in front of the origin, mm.
+
+        Raises
+        ------
+        ValueError
+            When the origin is not a finite (3,) point, or the directions are not finite unit
+            vectors of shape (N, 3).
+        """
         return self._chords(*check_rays(origin, directions))
 
     def _chords(self, o, d) -> np.ndarray:
@@ -114,6 +144,24 @@ class Void:
         The rim seen from the source is, on the unit sphere the void maps to, the circle of
         points q with ``q · o' = 1`` (o' the source in that frame); it is sampled and projected
         through the full (distorting) model. Rows are NaN where the model has no image.
+
+        Parameters
+        ----------
+        model : ProjectionModel
+        pose : Pose
+            Pose of the part in this view.
+        n : int
+            Number of outline points.
+
+        Returns
+        -------
+        ndarray, shape (n, 2)
+            px.
+
+        Raises
+        ------
+        ValueError
+            When the X-ray source is inside the void.
         """
         source = model.view_pose(pose).source_in_casting
         local_o = (self.rotation.T @ (source - self.centre)) / self.semi_axes
@@ -177,10 +225,30 @@ class FlawedPhantom(Phantom):
 
     @property
     def bounds(self):
+        """The part's bounding box ``(low (3,), high (3,))``, mm."""
         return self.part.bounds
 
     def void_lengths(self, origin, directions) -> np.ndarray:
-        """Total chord through the voids of each ray, (N,) mm."""
+        """Total chord through the voids of each ray, (N,) mm.
+
+        Parameters
+        ----------
+        origin : array_like, shape (3,)
+            Common origin of the rays (the X-ray source), part coordinates, mm.
+        directions : array_like, shape (N, 3)
+            Unit directions.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            mm.
+
+        Raises
+        ------
+        ValueError
+            When the origin is not a finite (3,) point, or the directions are not finite unit
+            vectors of shape (N, 3).
+        """
         return self._void_lengths(*check_rays(origin, directions))
 
     def _void_lengths(self, o, d) -> np.ndarray:
@@ -193,6 +261,17 @@ class FlawedPhantom(Phantom):
         return np.maximum(self.part._lengths(o, d) - self._void_lengths(o, d), 0.0)
 
     def contains(self, points) -> np.ndarray:
+        """Boolean mask (N,) of points (N, 3) mm in the part's metal and outside every void.
+
+        Parameters
+        ----------
+        points : array_like, shape (N, 3) or (3,)
+            Part coordinates, mm.
+
+        Returns
+        -------
+        ndarray of bool, shape (N,)
+        """
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         inside = self.part.contains(p)
         for void in self.voids:
@@ -202,13 +281,46 @@ class FlawedPhantom(Phantom):
 
 
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
-    """A random rotation matrix (uniform Euler angles; enough for void orientations)."""
+    """A random rotation matrix (uniform Euler angles; enough for void orientations).
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Draws the manipulator angles ``wx, wy, wz``, each uniform in [-pi, pi), rad.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+    """
     return manipulator_rotation(*rng.uniform(-np.pi, np.pi, 3))
 
 
 def gas_pore(centre, size_mm: float, rng: np.random.Generator, flaw_id: int = 0,
              elongation: float = 0.3) -> Void:
-    """A gas pore: a nearly round void of diameter ``size_mm`` with random elongation."""
+    """A gas pore: a nearly round void of diameter ``size_mm`` with random elongation.
+
+    Parameters
+    ----------
+    centre : array_like, shape (3,)
+        Part coordinates, mm.
+    size_mm : float
+        The void's largest diameter, mm.
+    rng : numpy.random.Generator
+        Draws the elongation and the orientation.
+    flaw_id : int
+    elongation : float
+        Each diameter is scaled by ``1 + uniform(-elongation, elongation)`` before the
+        largest is set to ``size_mm``.
+
+    Returns
+    -------
+    Void
+
+    Raises
+    ------
+    ValueError
+        When ``centre`` is not a finite 3-D point or ``size_mm`` is not > 0.
+    """
     stretch = 1.0 + rng.uniform(-elongation, elongation, 3)
     return Void(centre, size_mm * stretch / stretch.max(), random_rotation(rng), flaw_id)
 
@@ -216,6 +328,20 @@ def gas_pore(centre, size_mm: float, rng: np.random.Generator, flaw_id: int = 0,
 def shrinkage_cluster(centre, extent_mm: float, rng: np.random.Generator, flaw_id: int = 0,
                       n: int = 6, size_mm=(0.8, 2.0)) -> list[Void]:
     """An irregular cluster of small disjoint voids within a sphere of diameter ``extent_mm``.
+
+    Parameters
+    ----------
+    centre : array_like, shape (3,)
+        Part coordinates, mm.
+    extent_mm : float
+        Diameter of the sphere around ``centre`` holding the voids' centres, mm.
+    rng : numpy.random.Generator
+    flaw_id : int
+    n : int
+        Number of voids; fewer when ``50 n`` draws do not find room for them.
+    size_mm : tuple of float
+        Range of the void sizes, mm: each void's diameters are its size times
+        ``uniform(0.4, 1)``.
 
     Returns
     -------

@@ -21,7 +21,26 @@ from .physics import ALUMINIUM, Material
 
 
 def check_rays(origin, directions) -> tuple[np.ndarray, np.ndarray]:
-    """Validate a common origin (3,) and unit directions (N, 3); returns float64 copies."""
+    """Validate a common origin (3,) and unit directions (N, 3); returns float64 copies.
+
+    Parameters
+    ----------
+    origin : array_like, shape (3,)
+        Common origin of the rays, mm.
+    directions : array_like, shape (N, 3) or (3,)
+        Unit directions.
+
+    Returns
+    -------
+    origin : ndarray, shape (3,)
+    directions : ndarray, shape (N, 3)
+
+    Raises
+    ------
+    ValueError
+        When the origin is not a finite (3,) point, or the directions are not finite unit
+        vectors of shape (N, 3).
+    """
     o = np.asarray(origin, dtype=np.float64).reshape(-1)
     if o.shape != (3,) or not np.isfinite(o).all():
         raise ValueError(f"ray origin must be a finite (3,) point, got shape {np.shape(origin)}")
@@ -88,7 +107,17 @@ class Phantom(ABC):
 
     @abstractmethod
     def contains(self, points) -> np.ndarray:
-        """Boolean mask (N,) of points (N, 3) mm inside the material."""
+        """Boolean mask (N,) of points (N, 3) mm inside the material.
+
+        Parameters
+        ----------
+        points : array_like, shape (N, 3)
+            Phantom coordinates, mm.
+
+        Returns
+        -------
+        ndarray of bool, shape (N,)
+        """
 
     @property
     @abstractmethod
@@ -129,6 +158,7 @@ class Block(Phantom):
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned bounding box ``(low (3,), high (3,))``, mm: ``-/+ size_mm / 2``."""
         h = np.asarray(self.size_mm) / 2
         return -h, h
 
@@ -136,6 +166,22 @@ class Block(Phantom):
         return rays.interval_length(*rays.box(o, d, *self.bounds))
 
     def contains(self, points) -> np.ndarray:
+        """Boolean mask (N,) of points (N, 3) mm strictly inside the block (faces excluded).
+
+        Parameters
+        ----------
+        points : array_like, shape (N, 3) or (3,)
+            Block coordinates, mm.
+
+        Returns
+        -------
+        ndarray of bool, shape (N,)
+
+        Raises
+        ------
+        ValueError
+            When ``points`` is not of shape (N, 3) or (3,), or holds NaN or infinite values.
+        """
         p = as_points(points, 3)
         low, high = self.bounds
         return ((p > low) & (p < high)).all(axis=1)

@@ -53,7 +53,23 @@ class Material:
                              f"got {self.density}")
 
     def mu(self, energies_kev) -> np.ndarray:
-        """Linear attenuation coefficient at photon energies (keV), shape (E,), 1/mm."""
+        """Linear attenuation coefficient at photon energies (keV), shape (E,), 1/mm.
+
+        Parameters
+        ----------
+        energies_kev : float or array_like, shape (E,)
+            Photon energies, keV (> 0).
+
+        Returns
+        -------
+        ndarray, shape (E,)
+            ``mu``, 1/mm.
+
+        Raises
+        ------
+        ValueError
+            When an energy is not finite or not > 0.
+        """
         energies = np.atleast_1d(np.asarray(energies_kev, dtype=np.float64))
         if not (np.isfinite(energies).all() and (energies > 0).all()):
             raise ValueError(f"photon energies must be > 0 keV, got {energies}")
@@ -103,7 +119,23 @@ class Spectrum:
 
     @classmethod
     def monochromatic(cls, energy_kev: float) -> Spectrum:
-        """A single energy (keV)."""
+        """A single energy (keV).
+
+        Parameters
+        ----------
+        energy_kev : float
+            Photon energy, keV (> 0).
+
+        Returns
+        -------
+        Spectrum
+            One bin of weight 1.
+
+        Raises
+        ------
+        ValueError
+            When ``energy_kev`` is not > 0.
+        """
         return cls(np.array([float(energy_kev)]), np.array([1.0]))
 
     @classmethod
@@ -156,6 +188,17 @@ class Spectrum:
         """The mono-energetic ``mu`` (1/mm) giving the same signal transmission at a thickness.
 
         At ``thickness_mm = 0`` it is the signal-weighted mean of ``mu``.
+
+        Parameters
+        ----------
+        material : Material
+        thickness_mm : float
+            Thickness, mm (<= 0: the signal-weighted mean).
+
+        Returns
+        -------
+        float
+            ``mu``, 1/mm.
         """
         mu = material.mu(self.energies_kev)
         w = self.signal_weights

@@ -67,6 +67,24 @@ class Flaw:
         """Pixel box ``[x1, y1, x2, y2]`` (0-based, integers) bounding the flaw's image.
 
         None when the flaw does not project fully into the image.
+
+        Parameters
+        ----------
+        model : ProjectionModel
+        pose : Pose
+            Pose of the part in this view.
+        image_size : tuple of int
+            ``(width, height)``, pixels.
+
+        Returns
+        -------
+        ndarray, shape (4,), or None
+            Whole pixel numbers (float64), px.
+
+        Raises
+        ------
+        ValueError
+            When the X-ray source is inside one of the flaw's voids.
         """
         outline = np.vstack([v.silhouette(model, pose) for v in self.voids])
         if not np.isfinite(outline).all():
@@ -80,7 +98,21 @@ class Flaw:
 
     def to_record(self, frames: Sequence[int], boxes: Sequence | None = None) -> dict:
         """The flaws.json record (:mod:`epiray.io.flaws`); ``boxes``: the flaw's
-        ground-truth box in each of ``frames``."""
+        ground-truth box in each of ``frames``.
+
+        Parameters
+        ----------
+        frames : sequence of int
+            The frames in which the flaw has a ground-truth box.
+        boxes : sequence of array_like, shape (4,), optional
+            Its box ``[x1, y1, x2, y2]`` in each of ``frames``, 0-based px (stored as int).
+
+        Returns
+        -------
+        dict
+            ``id``, ``kind``, ``position_mm``, ``size_mm``, ``equivalent_diameter_mm``,
+            ``frames`` and, when given, ``boxes``.
+        """
         record = {"id": self.flaw_id, "kind": self.kind,
                   "position_mm": self.position_mm.tolist(), "size_mm": self.size_mm.tolist(),
                   "equivalent_diameter_mm": self.equivalent_diameter_mm,
@@ -92,7 +124,28 @@ class Flaw:
 
 def visible(model: ProjectionModel, pose: Pose, points: np.ndarray, image_size,
             detector: Detector | None, margin_px: float = 12.0) -> np.ndarray:
-    """Mask of points whose image lies inside the image and the field of view with a margin."""
+    """Mask of points whose image lies inside the image and the field of view with a margin.
+
+    Parameters
+    ----------
+    model : ProjectionModel
+    pose : Pose
+        Pose of the part in this view.
+    points : ndarray, shape (N, 3)
+        Part coordinates, mm.
+    image_size : tuple of int
+        ``(width, height)``, pixels.
+    detector : Detector or None
+        Its circular field of view (centred on the image when ``fov_centre_px`` is None);
+        None, or a detector without one: the image alone.
+    margin_px : float
+        Distance kept from the image's border and the field of view's rim, px.
+
+    Returns
+    -------
+    ndarray of bool, shape (N,)
+        False also where the model has no image of the point.
+    """
     px = model.project(points, pose, on_invalid="nan")
     w, h = image_size
     ok = np.isfinite(px).all(axis=1)
@@ -115,6 +168,18 @@ def flaw_contrast(flaw: Flaw, part: Phantom, model: ProjectionModel, poses: Sequ
     8-bit units; blur, glare and the field of view's fall-off are left out). The noise is
     the quantum noise of that pixel after the intensifier's blur (a Gaussian of sigma ``s``
     averages about ``4 pi s^2`` pixels) and the read noise.
+
+    Parameters
+    ----------
+    flaw : Flaw
+    part : Phantom
+        The flawless part (its material and path lengths).
+    model : ProjectionModel
+    poses : sequence of Pose
+        The V views.
+    detector : Detector
+        Grey scale, ``photons_per_pixel``, ``intensifier_sigma_px`` and ``read_noise``.
+    spectrum : Spectrum
 
     Returns
     -------
@@ -149,6 +214,17 @@ def truth_boxes(flaws: Sequence[Flaw], model: ProjectionModel, poses: dict[int, 
 
     A flaw has a box in a frame when its centre is inside the field of view (with a margin)
     and its whole image is inside the image.
+
+    Parameters
+    ----------
+    flaws : sequence of Flaw
+    model : ProjectionModel
+    poses : dict
+        frame -> Pose.
+    image_size : tuple of int
+        ``(width, height)``, pixels.
+    detector : Detector, optional
+        Its field of view (see :func:`visible`); None: the image alone.
 
     Returns
     -------
@@ -194,8 +270,12 @@ def random_flaws(part: Phantom, n: int, rng: np.random.Generator, *,
         Range of pore diameters (shrinkage clusters: their overall extent), mm.
     shrinkage_fraction : float
         Fraction of the flaws that are shrinkage clusters.
+    min_views : int
+        Poses in which a flaw's centre must be visible (at most all of them).
     accept : callable, optional
         Extra test ``accept(voids) -> bool`` (e.g. contrast on real images).
+    start_id : int
+        Id of the first flaw; the others follow.
 
     Returns
     -------

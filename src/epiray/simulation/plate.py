@@ -147,6 +147,7 @@ class HolePlate(Phantom):
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned bounding box ``(-half_size, half_size)``, mm."""
         h = self.half_size
         return -h, h.copy()
 
@@ -247,6 +248,22 @@ class HolePlate(Phantom):
         return holes
 
     def contains(self, points) -> np.ndarray:
+        """Boolean mask (N,) of points (N, 3) mm in the plate's metal (outside every hole).
+
+        Parameters
+        ----------
+        points : array_like, shape (N, 3) or (3,)
+            Plate coordinates, mm.
+
+        Returns
+        -------
+        ndarray of bool, shape (N,)
+
+        Raises
+        ------
+        ValueError
+            When ``points`` is not of shape (N, 3) or (3,), or holds NaN or infinite values.
+        """
         p = as_points(points, 3)
         low, high = self.bounds
         inside = ((p >= low) & (p <= high)).all(axis=1)

@@ -17,12 +17,32 @@ Interval = tuple[np.ndarray, np.ndarray]
 
 
 def dot(d: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``d @ v`` for (N, 3) @ (3,), without BLAS (see :func:`epiray.geometry.arrays.rotate`)."""
+    """``d @ v`` for (N, 3) @ (3,), without BLAS (see :func:`epiray.geometry.arrays.rotate`).
+
+    Parameters
+    ----------
+    d : ndarray, shape (N, 3)
+    v : ndarray, shape (3,)
+
+    Returns
+    -------
+    ndarray, shape (N,)
+    """
     return d[:, 0] * v[0] + d[:, 1] * v[1] + d[:, 2] * v[2]
 
 
 def interval_length(t_in: np.ndarray, t_out: np.ndarray) -> np.ndarray:
     """Length ``max(0, t_out - max(t_in, 0))`` of an interval, clipped to the ray's front half.
+
+    Parameters
+    ----------
+    t_in, t_out : ndarray, shape (N,)
+        Entry and exit along each ray, mm.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        Length inside the solid in front of the origin, mm (>= 0).
 
     Examples
     --------
@@ -47,6 +67,20 @@ def slab(o: np.ndarray, d: np.ndarray, axis: int, low: float, high: float) -> In
 
     Rays parallel to the slab get (-inf, inf) inside it and an empty interval outside it.
 
+    Parameters
+    ----------
+    o, d : ndarray
+        Ray origin (3,) and unit directions (N, 3), mm.
+    axis : {0, 1, 2}
+        The coordinate bounded by the slab.
+    low, high : float
+        The slab's faces along ``axis``, mm.
+
+    Returns
+    -------
+    t_in, t_out : ndarray, shape (N,)
+        Entry and exit along each ray, mm.
+
     Examples
     --------
     >>> t_in, t_out = slab(np.zeros(3), np.array([[0.0, 0.0, 1.0]]), 2, 1.0, 3.0)
@@ -70,7 +104,20 @@ def slab(o: np.ndarray, d: np.ndarray, axis: int, low: float, high: float) -> In
 
 
 def box(o: np.ndarray, d: np.ndarray, low, high) -> Interval:
-    """Interval inside the axis-aligned box ``low <= p <= high`` (each (3,), mm)."""
+    """Interval inside the axis-aligned box ``low <= p <= high`` (each (3,), mm).
+
+    Parameters
+    ----------
+    o, d : ndarray
+        Ray origin (3,) and unit directions (N, 3), mm.
+    low, high : array_like, shape (3,)
+        Opposite corners of the box, mm.
+
+    Returns
+    -------
+    t_in, t_out : ndarray, shape (N,)
+        Entry and exit along each ray, mm.
+    """
     return intersect(*(slab(o, d, k, low[k], high[k]) for k in range(3)))
 
 
@@ -78,6 +125,20 @@ def cylinder_z(o: np.ndarray, d: np.ndarray, cx, cy, radius: float) -> Interval:
     """Interval inside the infinite cylinder ``(x - cx)² + (y - cy)² <= r²`` (axis along z).
 
     ``cx`` and ``cy`` may be scalars or arrays of shape (N,) (a different axis per ray).
+
+    Parameters
+    ----------
+    o, d : ndarray
+        Ray origin (3,) and unit directions (N, 3), mm.
+    cx, cy : float or ndarray, shape (N,)
+        The axis' x and y, mm.
+    radius : float or ndarray, shape (N,)
+        mm.
+
+    Returns
+    -------
+    t_in, t_out : ndarray, shape (N,)
+        Entry and exit along each ray, mm; (-inf, inf) or empty for rays parallel to the axis.
 
     Examples
     --------
@@ -113,6 +174,22 @@ def elliptic_cylinder(o: np.ndarray, d: np.ndarray, axis: int, centre, radii) ->
 
     The cross-section is the ellipse centred at ``centre`` (the two other coordinates, in
     increasing order) with semi-axes ``radii``.
+
+    Parameters
+    ----------
+    o, d : ndarray
+        Ray origin (3,) and unit directions (N, 3), mm.
+    axis : {0, 1, 2}
+        The coordinate the cylinder runs along.
+    centre : tuple of float
+        Centre of the cross-section in the two other coordinates, mm.
+    radii : tuple of float
+        Semi-axes along those coordinates, mm.
+
+    Returns
+    -------
+    t_in, t_out : ndarray, shape (N,)
+        Entry and exit along each ray, mm.
 
     Examples
     --------
@@ -169,6 +246,21 @@ def ellipsoid(o: np.ndarray, d: np.ndarray, centre, semi_axes, rotation=None) ->
 
 
 def to_local(o: np.ndarray, d: np.ndarray, rotation: np.ndarray, centre) -> tuple:
-    """Express rays in a solid's local frame ``p_local = R^T (p - c)`` (columns of R = axes)."""
+    """Express rays in a solid's local frame ``p_local = R^T (p - c)`` (columns of R = axes).
+
+    Parameters
+    ----------
+    o, d : ndarray
+        Ray origin (3,) and directions (N, 3), mm.
+    rotation : ndarray, shape (3, 3)
+        R: columns are the solid's axes in the rays' frame.
+    centre : array_like, shape (3,)
+        c: the solid's origin in the rays' frame, mm.
+
+    Returns
+    -------
+    o_local : ndarray, shape (3,)
+    d_local : ndarray, shape (N, 3)
+    """
     o_local = rotation.T @ (np.asarray(o, dtype=np.float64) - np.asarray(centre, float))
     return o_local, rotate(d, rotation)

@@ -37,6 +37,15 @@ def _spectrum(spectrum: Spectrum | None, energy_kev: float | None) -> Spectrum:
 def check_pose(model: ProjectionModel, phantom: Phantom, pose: Pose) -> np.ndarray:
     """Refuse poses that put any part of the phantom behind the source or past the detector.
 
+    Parameters
+    ----------
+    model : ProjectionModel
+        Imaging model (its view pose and source-to-detector distance ``f``).
+    phantom : Phantom
+        Its bounding box is tested.
+    pose : Pose
+        Pose of the phantom in this view.
+
     Returns
     -------
     ndarray, shape (8,)
@@ -59,7 +68,23 @@ def check_pose(model: ProjectionModel, phantom: Phantom, pose: Pose) -> np.ndarr
 
 
 def pixel_grid(image_size) -> np.ndarray:
-    """Pixel centres ``(x, y)`` of an image, row-major, shape (rows*cols, 2)."""
+    """Pixel centres ``(x, y)`` of an image, row-major, shape (rows*cols, 2).
+
+    Parameters
+    ----------
+    image_size : tuple of int
+        ``(width, height)``, pixels.
+
+    Returns
+    -------
+    ndarray, shape (height * width, 2)
+        0-based pixel coordinates, px.
+
+    Raises
+    ------
+    ValueError
+        When the width or height is below 1.
+    """
     w, h = (int(v) for v in image_size)
     if w < 1 or h < 1:
         raise ValueError(f"image_size must be positive (width, height), got {image_size}")
@@ -72,6 +97,21 @@ def subpixel_offsets(supersample: int) -> np.ndarray:
 
     The centres of an s x s grid of equal sub-pixels: ``(k + 1/2) / s - 1/2``, k = 0..s-1;
     ``supersample=1`` gives the pixel centre alone.
+
+    Parameters
+    ----------
+    supersample : int
+        s (>= 1).
+
+    Returns
+    -------
+    ndarray, shape (s*s, 2)
+        px.
+
+    Raises
+    ------
+    ValueError
+        When ``supersample`` is not an integer >= 1.
 
     Examples
     --------
@@ -145,6 +185,36 @@ def transmission_image(model: ProjectionModel, phantom: Phantom, pose: Pose,
     per pixel, as a pixel integrates the radiation falling on it: edges are then
     area-weighted instead of sampled at one point.
 
+    Parameters
+    ----------
+    model : ProjectionModel
+        Imaging model (gives the beams).
+    phantom : Phantom
+        Each of its materials attenuates with its own ``mu``.
+    pose : Pose
+        Pose of the phantom in this view.
+    image_size : tuple of int
+        ``(width, height)``, pixels.
+    spectrum : Spectrum, optional
+        Tube spectrum; default :func:`default_spectrum`.
+    energy_kev : float, optional
+        Monochromatic energy instead of a spectrum, keV.
+    supersample : int
+        s: the mean transmission of s x s beams spread evenly over each pixel (1: the pixel
+        centre).
+
+    Returns
+    -------
+    ndarray, shape (height, width), float64
+        Transmitted fraction of the open-beam signal.
+
+    Raises
+    ------
+    ValueError
+        When the pose puts the phantom behind the source or past the detector, when both
+        ``spectrum`` and ``energy_kev`` are given, or on a bad ``image_size`` or
+        ``supersample``.
+
     Examples
     --------
     >>> from epiray import LinearModel, Pose
@@ -169,7 +239,24 @@ def transmission_image(model: ProjectionModel, phantom: Phantom, pose: Pose,
 
 def focal_sigma(model: ProjectionModel, phantom: Phantom, pose: Pose,
                 detector: Detector) -> float:
-    """Sigma (pixels) of the focal-spot blur at the phantom's centre for this view."""
+    """Sigma (pixels) of the focal-spot blur at the phantom's centre for this view.
+
+    Parameters
+    ----------
+    model : ProjectionModel
+        Imaging model (gives ``f`` and the pixels per mm on the ideal image plane).
+    phantom : Phantom
+        The centre of its :attr:`~Phantom.bounds` sets the object distance.
+    pose : Pose
+        Pose of the phantom in this view.
+    detector : Detector
+        Its focal spot (:meth:`Detector.focal_sigma_px`).
+
+    Returns
+    -------
+    float
+        Sigma, px.
+    """
     low, high = phantom.bounds
     centre = model.view_pose(pose).apply((low + high) / 2)[0]
     ideal = model.f * centre[None, :2] / centre[2]

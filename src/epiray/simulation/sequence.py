@@ -52,6 +52,28 @@ def rotation_poses(n_frames: int, step_deg: float = 5.0, *, start_rad: float = C
     Frame k (from 0) has ``wz = start_rad + k * step``; ``tx, ty, tz`` and ``(wx, wy)`` are
     fixed.
 
+    Parameters
+    ----------
+    n_frames : int
+        Number of poses (>= 1).
+    step_deg : float
+        Rotation between consecutive frames, degrees.
+    start_rad : float
+        ``wz`` of the first frame, rad (default C0001's).
+    translation : tuple of float
+        ``(tx, ty, tz)``, mm (default C0001's).
+    tilt : tuple of float
+        ``(wx, wy)``, rad (default C0001's).
+
+    Returns
+    -------
+    list of Pose
+
+    Raises
+    ------
+    ValueError
+        When ``n_frames`` is not an integer >= 1 or ``step_deg`` is not finite.
+
     Examples
     --------
     >>> poses = rotation_poses(3, 5.0)
@@ -90,7 +112,29 @@ class SimulatedSeries:
 
 
 def prepare_output(out_dir, overwrite: bool) -> tuple[Path, Path]:
-    """Check the target folder and make a temporary sibling to build the series in."""
+    """Check the target folder and make a temporary sibling to build the series in.
+
+    Parameters
+    ----------
+    out_dir : path
+        Target folder; it may exist if it is empty, or with ``overwrite`` if it holds a
+        series (a ``ManipulatorPosition.txt``).
+    overwrite : bool
+        Allow replacing an existing series.
+
+    Returns
+    -------
+    out : Path
+        The target folder.
+    tmp : Path
+        A new empty folder beside it (``.NAME.*``), with the default folder mode.
+
+    Raises
+    ------
+    OSError
+        When the target is not a folder, is not empty without ``overwrite``, or is not empty
+        and not a series folder.
+    """
     out = Path(out_dir)
     if out.exists():
         if not out.is_dir():
@@ -107,7 +151,15 @@ def prepare_output(out_dir, overwrite: bool) -> tuple[Path, Path]:
 
 
 def finish_output(tmp: Path, out: Path) -> None:
-    """Move the finished series into place (replacing an old one)."""
+    """Move the finished series into place (replacing an old one).
+
+    Parameters
+    ----------
+    tmp : Path
+        The finished series (from :func:`prepare_output`).
+    out : Path
+        Target folder; an existing one is deleted first.
+    """
     if out.exists():
         shutil.rmtree(out)
     tmp.rename(out)
@@ -140,6 +192,8 @@ def simulate_sequence(out_dir, part: Phantom, poses: Sequence[Pose], *,
         As for :func:`~epiray.simulation.render`.
     seed : int
         Noise seed (each frame draws from its own stream).
+    overwrite : bool
+        Replace an older series in ``out_dir``.
     progress : callable, optional
         ``progress(done, total)`` after each frame.
     extra_files : dict, optional
@@ -148,6 +202,14 @@ def simulate_sequence(out_dir, part: Phantom, poses: Sequence[Pose], *,
     Returns
     -------
     SimulatedSeries
+
+    Raises
+    ------
+    ValueError
+        When the model is not a HyperbolicModel, there is no pose, the name is empty or holds
+        ``/`` or ``_``, or a pose puts the part behind the source or past the detector.
+    OSError
+        When ``out_dir`` cannot take the series (:func:`prepare_output`).
     """
     model = HyperbolicModel.c0001() if model is None else model
     if not isinstance(model, HyperbolicModel):
@@ -220,6 +282,8 @@ def simulate_wheel_sequence(out_dir, *, n_frames: int = 12, step_deg: float = 5.
         Range of flaw sizes, mm.
     shrinkage_fraction : float
         Fraction of flaws that are shrinkage clusters.
+    name : str
+        Series name: images are ``NAME_0001.png`` ...
     min_views : int
         Frames in which each flaw must be visible.
     min_contrast : float
@@ -308,6 +372,16 @@ def wheel_volume_json(wheel: Wheel) -> str:
     The inspection reads it (:func:`epiray.inspection.series.series_volume`): flaws must lie
     in the cylinder, and a track that repeats every ``360 / symmetry_order`` degrees is a
     structure of the part (the spokes), not a flaw.
+
+    Parameters
+    ----------
+    wheel : Wheel
+
+    Returns
+    -------
+    str
+        JSON text and a newline: ``{"cylinder": {"radius", "z_min", "z_max"} (mm, from
+        :attr:`Wheel.bounds`), "symmetry_order": n_spokes}``.
 
     Examples
     --------

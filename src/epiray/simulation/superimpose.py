@@ -55,10 +55,22 @@ class AnnulusRegion:
 
     @property
     def bounds(self):
+        """Axis-aligned bounding box ``(low (3,), high (3,))``, mm."""
         r = self.r_out
         return np.array([-r, -r, self.z0]), np.array([r, r, self.z1])
 
     def contains(self, points) -> np.ndarray:
+        """Boolean mask (N,) of points (N, 3) mm strictly inside the region.
+
+        Parameters
+        ----------
+        points : array_like, shape (N, 3) or (3,)
+            Part coordinates, mm.
+
+        Returns
+        -------
+        ndarray of bool, shape (N,)
+        """
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         r = np.hypot(p[:, 0], p[:, 1])
         return (r > self.r_in) & (r < self.r_out) & (p[:, 2] > self.z0) & (p[:, 2] < self.z1)
@@ -73,7 +85,29 @@ def _box_pixels(box: np.ndarray, pad: int, size) -> tuple[slice, slice, np.ndarr
 
 
 def void_length_patch(flaw: Flaw, model, pose: Pose, box: np.ndarray, size, pad: int = 2):
-    """Chord through a flaw's voids for the pixels of its box (+ pad): (rows, cols) slices, mm."""
+    """Chord through a flaw's voids for the pixels of its box (+ pad): (rows, cols) slices, mm.
+
+    Parameters
+    ----------
+    flaw : Flaw
+    model : ProjectionModel
+        Imaging model (gives the pixels' beams).
+    pose : Pose
+        Pose of the part in this frame.
+    box : ndarray, shape (4,)
+        The flaw's box ``[x1, y1, x2, y2]``, 0-based px (:meth:`Flaw.box`).
+    size : tuple of int
+        ``(width, height)`` of the image, pixels.
+    pad : int
+        Pixels added on each side of the box (clipped to the image).
+
+    Returns
+    -------
+    rows, cols : slice
+        The patch's rows and columns in the image.
+    lengths : ndarray, shape (rows, cols)
+        Chord through the flaw's voids along each pixel's beam, mm.
+    """
     rows, cols, pixels = _box_pixels(box, pad, size)
     origin, directions = model.backproject(pixels, pose)
     total = np.zeros(len(pixels))
@@ -118,6 +152,8 @@ def superimpose_flaws(series, out_dir, n_flaws: int = 5, seed: int = 0, *,
         A flaw's box must be darker than ``dark + metal_fraction * (open - dark)`` in every
         frame where it shows (``open`` = the frame's 99th percentile), and brighter than
         ``dark + 0.05 (open - dark)`` (off the field of view).
+    shrinkage_fraction : float
+        Fraction of the random flaws that are shrinkage clusters.
     fov : Detector, optional
         Its field of view decides where a flaw is visible (default: C0001's, ``Detector()``).
     name : str, optional
@@ -132,6 +168,10 @@ def superimpose_flaws(series, out_dir, n_flaws: int = 5, seed: int = 0, *,
         before applying it, as the real flaws of the series are blurred; 0 (the default)
         adds them sharp. ``epiray simulate superimpose`` and the benchmark blur them by the
         simulated system's unsharpness (``Detector().intensifier_sigma_px``, 1.5 px).
+    overwrite : bool
+        Replace an older series in ``out_dir``.
+    progress : callable, optional
+        ``progress(done, total)`` after each frame.
 
     Returns
     -------

@@ -203,6 +203,7 @@ class Wheel(Phantom):
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned bounding box ``(low (3,), high (3,))``, mm."""
         r = self.flange_radius
         zlo = min(self.rim_z[0] - self.flange_thickness, self.hub_z[0])
         zhi = max(self.rim_z[1] + self.flange_thickness, self.hub_z[1])
@@ -300,6 +301,22 @@ class Wheel(Phantom):
 
     # -- membership ------------------------------------------------------------------------
     def contains(self, points) -> np.ndarray:
+        """Boolean mask (N,) of points (N, 3) mm inside the metal of hub, spokes and rim.
+
+        Parameters
+        ----------
+        points : array_like, shape (N, 3) or (3,)
+            Wheel coordinates, mm.
+
+        Returns
+        -------
+        ndarray of bool, shape (N,)
+
+        Raises
+        ------
+        ValueError
+            When ``points`` is not of shape (N, 3) or (3,), or holds NaN or infinite values.
+        """
         p = as_points(points, 3)
         x, y, z = p.T
         r = np.hypot(x, y)

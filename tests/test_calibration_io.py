@@ -131,6 +131,16 @@ def test_cli_refuses_bad_images_and_writes_nothing(tmp_path, make, message):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.png"]
 
 
+def test_cli_checks_every_output_before_the_work(tmp_path, plate_png):
+    (tmp_path / "reports").mkdir()
+    out = tmp_path / "calib.json"
+    result = CliRunner().invoke(app, ["calibrate", str(plate_png), "--pitch", "12", "-o",
+                                      str(out), "--report", str(tmp_path / "reports")])
+    assert isinstance(result.exception, OSError)
+    assert "reports: is a folder" in str(result.exception)
+    assert not out.exists()  # before: calib.json written, then the report failed
+
+
 def test_cli_refuses_a_plate_with_too_few_holes(tmp_path):
     small = PlateSpec(12.0, 5, 5)
     sim = synthetic_plate_image(TRUTH, POSE, small, missing=0.0, dust=0, seed=2)

@@ -53,4 +53,22 @@ def test_bad_input_gives_one_line_and_no_file(tmp_path, capsys):
     assert code == 2 and "x,y" in err
     code, _, err = run_cli(["epipolar", "-o", tmp_path / "no" / "dir" / "fig.png"], capsys)
     assert code == 2 and "does not exist" in err
-    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "figs").mkdir()
+    code, _, err = run_cli(["epipolar", "-o", tmp_path / "figs"], capsys)  # a folder
+    assert code == 2 and "figs: is a folder; give the name of the file" in err
+    assert [p.name for p in tmp_path.iterdir()] == ["figs"] and not any(
+        (tmp_path / "figs").iterdir())
+
+
+def test_points_may_have_spaces_beside_their_commas(tmp_path, capsys):
+    out = tmp_path / "fig.png"
+    code, _, err = run_cli(["epipolar", "--points", "300, 400; 350 ,420",
+                            "--points", "360,430 370,440", "-o", out], capsys)
+    assert code == 0, err
+    assert "4 point(s)" in err and out.is_file()
+
+
+def test_a_gap_under_1_is_refused_before_anything_is_read(tmp_path, capsys):
+    code, _, err = run_cli(["epipolar-table", tmp_path / "nothing", "--gap", "2",
+                            "--gap", "0"], capsys)
+    assert code == 2 and "--gap must be >= 1, got 0" in err  # not "nothing: not a folder"

@@ -155,6 +155,14 @@ def test_linear_model_matches_opencv_project_points():
                                projection / projection[2, 3], rtol=1e-9, atol=1e-12)
 
 
+def test_a_projection_matrix_of_no_finite_camera_is_refused():
+    # Left block of rank 2, by exact zeros and by rounding: no camera centre in space.
+    for left in ([[1, 0, 0], [0, 1, 0], [1, 1, 0]],
+                 [[1, 0, 0], [0, 1, 0], [1, 1, 1e-14]]):
+        with pytest.raises(ValueError, match=r"left \(3, 3\) block is singular"):
+            LinearModel.from_projection_matrix(np.column_stack([left, [0, 0, 1]]))
+
+
 def test_linearized_over_a_volume_fits_best_where_the_volume_is():
     hyperbolic = MODELS["hyperbolic"]
     poses = [example_pose(f) for f in (1, 3, 5)]

@@ -8,6 +8,7 @@ import shutil
 
 import numpy as np
 import pytest
+import typer
 
 import epiray.cli.inspect  # noqa: F401  (registers the commands until commands.py does)
 from cli_helpers import run_cli
@@ -222,6 +223,38 @@ def test_missing_poses_give_a_clear_error(tmp_path, capsys):
     assert not out.exists()  # nothing partial
 
 
+def test_outputs_are_checked_before_the_inspection(series_dir, tmp_path, capsys):
+    (tmp_path / "out").mkdir()
+    out = tmp_path / "results.json"
+    for args, problem in ((["-o", tmp_path / "out"], "out: is a folder"),
+                          (["-o", out, "--report", tmp_path / "no" / "r.html"],
+                           "folder " + str(tmp_path / "no") + " does not exist")):
+        code, stdout, stderr = run_cli(["inspect", series_dir, *args], capsys)
+        assert code == 2 and problem in " ".join(stderr.split()), stderr
+        assert "frames/s" not in stdout  # refused before the work, not after it
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
+
+
+@pytest.mark.parametrize("frames, problem", [
+    ("5-3", "a frame range 'a-b' needs a <= b, got '5-3'"),
+    ("9-12", "'9-12' selects none of the series' frames (1-8)"),  # ranges are clipped
+    ("2,9", "no such frame(s) in the series: [9]"),  # numbers are not
+])
+def test_frames_that_select_nothing_or_run_backwards_are_refused(series_dir, tmp_path,
+                                                                 capsys, frames, problem):
+    code, _, stderr = run_cli(["inspect", series_dir, "-o", tmp_path / "r.json",
+                               "--frames", frames], capsys)
+    assert code == 2 and problem in " ".join(stderr.split()), stderr
+
+
+def test_frames_that_select_none_of_the_series_are_named(tmp_path):
+    from epiray.cli.inspect import parse_frames
+
+    with pytest.raises(typer.BadParameter, match=r"'even' selects none of the series' "
+                                                 r"frames \(1-7\)"):
+        parse_frames("even", [1, 3, 5, 7])
+
+
 def test_too_few_frames_is_an_error(tmp_path, capsys):
     folder = _write_series(tmp_path / "T0001", n_frames=2)
     (folder / "T0001_0002.png").write_bytes(b"broken")
@@ -316,3 +349,19 @@ def test_results_round_trip_and_errors(tmp_path):
     path.write_text("{not json")
     with pytest.raises(ValueError, match="not valid JSON"):
         read_results(path)
+
+
+def test_positions_figure_measures_truth_and_flaws_from_the_same_axis():
+    from types import SimpleNamespace
+
+    from epiray.geometry.volume import Cylinder
+    from epiray.report.inspection_report import positions_figure
+
+    point = [80.0, 30.0, -10.0]
+    result = SimpleNamespace(flaws=[SimpleNamespace(id=1, position_mm=point)])
+    figure = positions_figure(result, Cylinder(100.0, -50.0, 50.0, centre=(50.0, 0.0)),
+                              truth_positions=[point])
+    side = figure.axes[1]
+    flaw, = [line for line in side.lines if line.get_marker() == "+"]
+    truth, = [line for line in side.lines if line.get_marker() == "o"]
+    assert flaw.get_xdata()[0] == truth.get_xdata()[0] == np.hypot(30.0, 30.0)

@@ -79,8 +79,19 @@ def test_malformed_manipulator_row_and_truth(tmp_path):
     with pytest.raises(SeriesFormatError, match=r"line 3: expected 6 values, found 3"):
         load_gdxray(folder)
     (tmp_path / "gt.txt").write_text("1 10 5 3 4\n")
-    with pytest.raises(SeriesFormatError, match=r"gt.txt, row 1: bad box"):
+    with pytest.raises(SeriesFormatError, match=r"gt.txt, line 1: bad box"):
         read_ground_truth(tmp_path / "gt.txt")
+    # The line of the file, as for every other table, not the count of data rows.
+    (tmp_path / "gt.txt").write_text("% frame x1 x2 y1 y2\n\n1 3 5 3 4\n2 10 5 3 4\n")
+    with pytest.raises(SeriesFormatError, match=r"gt.txt, line 4: bad box \(frame 2.0"):
+        read_ground_truth(tmp_path / "gt.txt")
+
+
+def test_a_frame_numbered_0_is_refused_with_its_file(tmp_path):
+    folder = make_series(tmp_path / "S0001")
+    (folder / "S0001_0001.png").rename(folder / "S0001_0000.png")
+    with pytest.raises(SeriesFormatError, match=r"S0001_0000.png: frame numbers start at 1"):
+        load_gdxray(folder)
 
 
 def test_missing_pieces(tmp_path):
@@ -120,6 +131,38 @@ def test_16_bit_png_and_tiff_round_trip(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "a.tif"]
 
 
+def test_colour_images_are_read_as_luminance_in_either_channel_order(tmp_path):
+    import cv2
+    import tifffile
+
+    red = np.zeros((10, 12, 3), np.uint8)
+    red[..., 0] = 255  # RGB
+    tifffile.imwrite(tmp_path / "red.tif", red, photometric="rgb")
+    cv2.imwrite(str(tmp_path / "red.png"), red[..., ::-1])  # OpenCV writes BGR
+    luminance = round(0.299 * 255)  # ITU-R BT.601, as cv2.cvtColor
+    for name in ("red.tif", "red.png"):
+        assert read_image(tmp_path / name)[0, 0] == luminance, name
+
+
+def test_a_multi_page_tiff_is_refused_not_cut(tmp_path):
+    import tifffile
+
+    tifffile.imwrite(tmp_path / "stack.tif", np.zeros((3, 40, 50), np.uint16),
+                     photometric="minisblack")  # three pages
+    with pytest.raises(ImageReadError, match=r"stack.tif: 3 images or planes of 50 x 40"):
+        read_image(tmp_path / "stack.tif")
+
+
+def test_writing_refuses_suffixes_without_a_format_or_without_16_bits(tmp_path):
+    image = np.full((4, 5), 1000, np.uint16)
+    with pytest.raises(ValueError, match=r"a.xyz: no image format for the suffix '.xyz'"):
+        write_image(tmp_path / "a.xyz", image)
+    with pytest.raises(ValueError, match=r"a.jpg: a .jpg file holds 8 bits"):
+        write_image(tmp_path / "a.jpg", image)
+    write_image(tmp_path / "a.jpg", (image // 8).astype(np.uint8))  # 8 bits: fine
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.jpg"]
+
+
 def test_a_copy_of_c0001_without_truth_still_loads(c0001_path, tmp_path):
     # Only text files are copied, into a temporary folder: never the images.
     folder = tmp_path / "C0001"
@@ -145,3 +188,40 @@ def test_model_values_may_be_spread_over_lines(tmp_path):
                                                 + " ".join(values[3:]) + "\n")
     np.testing.assert_allclose(load_gdxray(folder).model.parameters,
                                example_model().parameters, rtol=1e-7)
+
+
+def test_write_flaws_refuses_what_read_flaws_would(tmp_path):
+    from epiray.io.flaws import read_flaws, write_flaws
+
+    good = {"id": 1, "position_mm": [0, 0, -20], "size_mm": [3, 3, 3], "frames": [1, 2],
+            "boxes": [[1, 2, 5, 6], [2, 2, 6, 6]], "equivalent_diameter_mm": 2.5}
+    write_flaws(tmp_path / "flaws.json", [good])
+    assert read_flaws(tmp_path / "flaws.json")[0]["boxes"][1] == [2.0, 2.0, 6.0, 6.0]
+    for bad, problem in (({"boxes": [[1, 2, 5, 6]]}, "boxes needs one"),
+                         ({"equivalent_diameter_mm": 0.0}, "must be a positive number")):
+        with pytest.raises(ValueError, match=rf"bad.json: flaw record 0: .*{problem}"):
+            write_flaws(tmp_path / "bad.json", [good | bad])
+    assert not (tmp_path / "bad.json").exists()
+
+
+def test_atomic_outputs_take_the_umask_and_keep_a_replaced_files_mode(tmp_path):
+    import os
+    import stat
+
+    from epiray.io.atomic import temporary_folder_beside, write_text_atomic
+
+    def mode(path):
+        return stat.S_IMODE(path.stat().st_mode)
+
+    old = os.umask(0o027)
+    try:
+        write_text_atomic(tmp_path / "new.txt", "a")
+        folder = temporary_folder_beside(tmp_path / "series")
+    finally:
+        os.umask(old)
+    assert mode(tmp_path / "new.txt") == 0o640 and mode(folder) == 0o750
+    assert folder.name.startswith(".series.") and not any(folder.iterdir())
+    os.chmod(tmp_path / "new.txt", 0o604)
+    write_text_atomic(tmp_path / "new.txt", "b")
+    assert mode(tmp_path / "new.txt") == 0o604 and (tmp_path / "new.txt").read_text() == "b"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [folder.name, "new.txt"]

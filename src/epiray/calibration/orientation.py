@@ -124,7 +124,9 @@ def _match_marker(ij: np.ndarray, areas: np.ndarray, spec: PlateSpec):
     large = ij[areas > 1.5 * median]
     if len(large) < len(marker):
         raise PlateDetectionError(f"the plate's orientation marker was not found: "
-                                  f"{len(large)} large holes, the marker has {len(marker)}")
+                                  f"{len(large)} large holes, the marker has {len(marker)} "
+                                  "(a plate without one: PlateSpec(marker=None), "
+                                  "`epiray calibrate --no-marker`)")
     marker_set = {tuple(m) for m in marker}
     matches = []
     for t in SYMMETRIES:  # 8 symmetries x a handful of large holes: not a hot path

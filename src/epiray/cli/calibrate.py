@@ -8,6 +8,7 @@ import numpy as np
 import typer
 
 from ._app import app, console
+from .output import check_output_paths
 
 
 @app.command()
@@ -19,19 +20,19 @@ def calibrate(
                               help="hyperbolic | cubic | linear"),
     source_distance: float = typer.Option(883.82366, "--source-distance",
                                           help="Source-to-intensifier distance f, mm."),
-    plate_distance: float = typer.Option(None, "--plate-distance",
+    plate_distance: float | None = typer.Option(None, "--plate-distance",
                                          help="Source-to-plate distance, mm (fixes the "
                                               "scale; fitted when omitted)."),
-    plate_angle: float = typer.Option(None, "--plate-angle",
+    plate_angle: float | None = typer.Option(None, "--plate-angle",
                                       help="Known rotation of the plate about the beam, "
                                            "degrees (fixes it; fitted when omitted)."),
-    rows: int = typer.Option(None, "--rows", help="Hole rows of the plate."),
-    cols: int = typer.Option(None, "--cols", help="Hole columns of the plate."),
+    rows: int | None = typer.Option(None, "--rows", help="Hole rows of the plate."),
+    cols: int | None = typer.Option(None, "--cols", help="Hole columns of the plate."),
     no_marker: bool = typer.Option(False, "--no-marker",
                                    help="The plate has no L marker of large holes."),
     polarity: str = typer.Option("auto", "--polarity", help="auto | bright | dark holes."),
-    report: Path = typer.Option(None, "--report", help="HTML report to write."),
-    gdxray: Path = typer.Option(None, "--export-gdxray",
+    report: Path | None = typer.Option(None, "--report", help="HTML report to write."),
+    gdxray: Path | None = typer.Option(None, "--export-gdxray",
                                 help="Also write the model as HyperbolicModel.txt."),
 ) -> None:
     """Detect the holes, index the grid, fit the model, write calib.json (and a report)."""
@@ -39,9 +40,7 @@ def calibrate(
     from ..io.calibration_file import export_hyperbolic_model, save_calibration
     from ..io.images import read_image
 
-    for out in (output, report, gdxray):
-        if out is not None and not out.parent.is_dir():
-            raise OSError(f"{out}: the folder {out.parent} does not exist")
+    check_output_paths(output, report, gdxray)
     image = read_image(plate_image)
     spec = PlateSpec(pitch, rows=rows, cols=cols, marker=None if no_marker else
                      PlateSpec.__dataclass_fields__["marker"].default)

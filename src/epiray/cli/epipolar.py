@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -10,16 +11,33 @@ from rich.console import Console
 from rich.table import Table
 
 from ._app import app, console
-from .output import atomic_output
+from .output import atomic_output, check_output_paths
 
 
 def parse_points(values: list[str] | None) -> np.ndarray | None:
-    """``["x,y", "x,y;x,y"]`` -> (N, 2) array, or None when no points are given."""
+    """``["x,y", "x,y;x,y"]`` -> (N, 2) array, or None when no points are given.
+
+    Parameters
+    ----------
+    values : list of str, optional
+        ``--points`` values: points ``x,y`` in px, separated by ``;`` or spaces.
+
+    Returns
+    -------
+    ndarray, (N, 2) or None
+        ``(x, y)``, px.
+
+    Raises
+    ------
+    typer.BadParameter
+        When an item is not two numbers ``x,y``.
+    """
     if not values:
         return None
     points = []
     for value in values:
-        for item in value.replace(" ", ";").split(";"):
+        # "3, 4; 5,6" and "3,4 5,6" too: spaces beside a comma belong to the point.
+        for item in re.split(r"[;\s]+", re.sub(r"\s*,\s*", ",", value.strip())):
             if not item:
                 continue
             try:
@@ -46,6 +64,7 @@ def epipolar_command(
     from ..io import load_gdxray
     from ..report.epipolar_figure import epipolar_figure
 
+    check_output_paths(output)
     fa, fb = frames
     chosen = parse_points(points)
     truth_b = None
@@ -91,6 +110,8 @@ def epipolar_table_command(
     from ..inspection.ground_truth import epipolar_errors, link_ground_truth
     from ..io import load_gdxray
 
+    if any(g < 1 for g in gap):
+        raise typer.BadParameter(f"--gap must be >= 1, got {min(gap)}")
     data = load_gdxray(series)
     if not data.has_ground_truth:
         raise ValueError(f"{series}: no ground_truth.txt")
@@ -105,8 +126,6 @@ def epipolar_table_command(
                    "line mean", "line median", "line max"):
         table.add_column(column, justify="right")
     for g in gap:
-        if g < 1:
-            raise typer.BadParameter(f"--gap must be >= 1, got {g}")
         errors = epipolar_errors(data, flaws, g, linear)
         summary = errors.summary()
         degrees = _mean_rotation(data, errors.pairs)

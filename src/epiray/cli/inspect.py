@@ -13,10 +13,30 @@ from rich.console import Console
 from rich.table import Table
 
 from ._app import app, console
+from .output import check_output_paths
 
 
 def parse_frames(text: str | None, available: list[int]) -> list[int] | None:
-    """``"odd"``, ``"even"``, ``"1-18"``, ``"1,3,5"`` (or combinations by commas) -> frames."""
+    """``"odd"``, ``"even"``, ``"1-18"``, ``"1,3,5"`` (or combinations by commas) -> frames.
+
+    Parameters
+    ----------
+    text : str, optional
+        The ``--frames`` value; ranges are inclusive.
+    available : list of int
+        The series' frames.
+
+    Returns
+    -------
+    list of int or None
+        Sorted; None when ``text`` is empty (all frames).
+
+    Raises
+    ------
+    typer.BadParameter
+        When an item is none of these, names a frame not in ``available``, or nothing is
+        selected.
+    """
     if not text:
         return None
     chosen: set[int] = set()
@@ -29,6 +49,8 @@ def parse_frames(text: str | None, available: list[int]) -> list[int] | None:
                 lo, hi = (int(v) for v in item.split("-"))
             except ValueError:
                 raise typer.BadParameter(f"a frame range is 'a-b', got {item!r}") from None
+            if lo > hi:
+                raise typer.BadParameter(f"a frame range 'a-b' needs a <= b, got {item!r}")
             chosen |= {f for f in available if lo <= f <= hi}
         elif item:
             try:
@@ -39,11 +61,33 @@ def parse_frames(text: str | None, available: list[int]) -> list[int] | None:
     missing = sorted(chosen - set(available))
     if missing:
         raise typer.BadParameter(f"no such frame(s) in the series: {missing[:5]}")
+    if not chosen:
+        raise typer.BadParameter(f"{text!r} selects none of the series' frames "
+                                 f"({min(available)}-{max(available)})")
     return sorted(chosen)
 
 
 def parse_volume(text: str | None):
-    """``box:x1,y1,z1,x2,y2,z2`` | ``cylinder:r,zmin,zmax[,cx,cy]`` | a JSON file -> volume."""
+    """``box:x1,y1,z1,x2,y2,z2`` | ``cylinder:r,zmin,zmax[,cx,cy]`` | a JSON file -> volume.
+
+    Parameters
+    ----------
+    text : str, optional
+        The ``--volume`` value: the two corners of a box, or a cylinder's radius, Z extent
+        and axis centre (default 0, 0), casting coordinates, mm; or the path of a JSON file
+        (:func:`~epiray.inspection.parameters.volume_from_dict`).
+
+    Returns
+    -------
+    Box, Cylinder or None
+        None when ``text`` is empty.
+
+    Raises
+    ------
+    typer.BadParameter
+        When the values are wrong in number or kind, the volume is empty, or ``text`` is
+        neither form nor an existing file.
+    """
     if not text:
         return None
     import json
@@ -101,6 +145,7 @@ def inspect_command(
     from ..io import load_gdxray
     from ..io.results import results_to_dict, write_results
 
+    check_output_paths(output, report)
     loaded = load_gdxray(series)
     chosen = parse_frames(frames, loaded.frames)
     start = time.perf_counter()
@@ -136,8 +181,7 @@ def inspect_command(
     if report is not None:
         from ..report.inspection_report import write_inspection_report
 
-        write_inspection_report(report, loaded, result, volume=given,
-                                truth=_truth_or_none(loaded))
+        write_inspection_report(report, loaded, result, volume=given)
         Console().print(f"report -> {report}", highlight=False)
 
 
@@ -168,16 +212,11 @@ def _flaw_table(flaws) -> Table:
     return table
 
 
-def _truth_or_none(series):
-    return {f: series.ground_truth(f) for f in series.frames} if series.has_ground_truth \
-        else None
-
-
 @app.command("evaluate")
 def evaluate_command(
     results: Path = typer.Argument(..., help="results.json written by `epiray inspect`."),
     series: Path = typer.Argument(..., help="The series folder, with ground_truth.txt."),
-    min_size: float = typer.Option(
+    min_size: float | None = typer.Option(
         None, "--min-size", min=0.0, metavar="MM",
         help="Count only the flaws of the series' flaws.json of at least this equivalent "
              "diameter (the sphere of their volume), mm; the smaller ones, their boxes and "

@@ -12,7 +12,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ._app import app, console
-from .output import atomic_output
+from .output import atomic_output, check_output_paths
 
 simulate_app = typer.Typer(help="Simulate X-ray images: a calibration plate, a wheel sequence, "
                            "or synthetic flaws on a real series.", no_args_is_help=True)
@@ -94,6 +94,7 @@ def plate_command(
     from ..io import write_image
     from ..simulation import Assembly, random_dust, render
 
+    check_output_paths(out, out.with_suffix(".json"))
     big = min(1.6 * hole, 0.5 * (hole + pitch)) if marker_hole is None else marker_hole
     if marker and (rows % 2 == 0 or cols % 2 == 0):
         raise ValueError(f"--marker needs odd --rows and --cols, got {rows} x {cols}")
@@ -207,6 +208,7 @@ def compare_command(
     from ..io import load_gdxray, write_image
     from ..simulation import Wheel, render
 
+    check_output_paths(out)
     real = load_gdxray(series)
     image = real.image(frame)
     simulated = render(real.model, Wheel(), real.pose(frame), real.image_size, seed=seed)

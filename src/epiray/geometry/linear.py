@@ -131,12 +131,18 @@ class LinearModel(ProjectionModel):
         Raises
         ------
         ValueError
-            When ``matrix`` is not a finite (3, 4) array; NumPy's ``LinAlgError`` (a
-            ValueError) when its left (3, 3) block is exactly singular.
+            When ``matrix`` is not a finite (3, 4) array or its left (3, 3) block is
+            singular (condition number 1e12 or more).
         """
         p = np.asarray(matrix, dtype=np.float64)
         if p.shape != (3, 4) or not np.isfinite(p).all():
             raise ValueError(f"projection matrix must be a finite (3, 4) array, got {p.shape}")
+        # A camera at infinity, or no camera: K [R | t] has an invertible left block. A
+        # finite camera's condition number grows with its focal length in pixels (1e3-1e5).
+        condition = np.linalg.cond(p[:, :3])
+        if not condition < 1e12:
+            raise ValueError(f"projection matrix: its left (3, 3) block is singular "
+                             f"(condition number {condition:.3g}), not a finite camera")
         k, r = scipy.linalg.rq(p[:, :3])
         signs = np.sign(np.diag(k))
         signs[signs == 0] = 1.0

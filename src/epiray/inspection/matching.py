@@ -160,7 +160,7 @@ def match_pairs(model: ProjectionModel, poses: Sequence[Pose], seeds: Sequence[n
         if len(seeds[a]) == 0:
             continue
         origin, dirs = model.backproject(seeds[a], poses[a])
-        # (one origin per ray: Cylinder.ray_interval needs matching shapes)
+        # one origin per ray, whether the model gives one source or one per ray
         depth = volume.ray_interval(np.broadcast_to(origin, dirs.shape), dirs)
         usable = np.isfinite(depth).all(axis=1)
         depth = np.clip(depth, 1e-3, None)

@@ -11,6 +11,7 @@ recorded them lack them.
 
 from __future__ import annotations
 
+import copy
 import json
 from pathlib import Path
 
@@ -41,7 +42,9 @@ def write_flaws(path, flaws: list[dict]) -> None:
     KeyError
         When a record lacks ``id``, ``position_mm`` or ``size_mm``.
     ValueError
-        When ``position_mm`` does not have 3 values or a box 4, or a value is not a number.
+        When ``position_mm`` does not have 3 values or a box 4, a value is not a number,
+        ``equivalent_diameter_mm`` is not positive, or ``boxes`` is not one per frame (what
+        :func:`read_flaws` refuses).
     OSError
         When the folder of ``path`` does not exist.
 
@@ -70,6 +73,7 @@ def write_flaws(path, flaws: list[dict]) -> None:
             records[-1]["boxes"] = [[int(v) if float(v).is_integer() else float(v)
                                      for v in np.asarray(box, dtype=np.float64).reshape(4)]
                                     for box in flaw["boxes"]]
+    _check_records(copy.deepcopy(records), path)  # never a file that read_flaws refuses
     # one flaw per line
     write_text_atomic(path, "[\n" + ",\n".join(json.dumps(r) for r in records) + "\n]\n")
 
@@ -99,6 +103,12 @@ def read_flaws(path) -> list[dict]:
     records = read_json(path, "flaws file")
     if not isinstance(records, list):
         raise ValueError(f"{path}: expected a JSON list of flaws")
+    _check_records(records, path)
+    return records
+
+
+def _check_records(records: list[dict], path: Path) -> None:
+    """Convert the numbers of flaw records in place and check them, naming the record."""
     for k, record in enumerate(records):
         try:
             record["id"] = int(record["id"])
@@ -123,4 +133,3 @@ def read_flaws(path) -> list[dict]:
                                   or any(len(box) != 4 for box in boxes)):
             raise ValueError(f"{path}: flaw record {k}: boxes needs one [x1, y1, x2, y2] "
                              f"for each of its {len(record['frames'])} frames")
-    return records

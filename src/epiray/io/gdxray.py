@@ -29,11 +29,14 @@ class SeriesFormatError(ValueError):
     """A file of a series is missing or malformed; the message names the file and line."""
 
 
-def _read_table(path: Path, columns: int | None) -> np.ndarray:
-    """Numeric rows of a whitespace-separated text file, checking each line."""
+def _read_table(path: Path, columns: int | None, *, with_lines: bool = False):
+    """Numeric rows of a whitespace-separated text file, checking each line.
+
+    With ``with_lines``, also the file's line number of each row (for messages).
+    """
     if not path.is_file():
         raise SeriesFormatError(f"{path}: file not found")
-    rows = []
+    rows, lines = [], []
     for number, line in enumerate(path.read_text(errors="replace").splitlines(), start=1):
         text = line.strip()
         if not text or text.startswith(("#", "%")):
@@ -48,6 +51,9 @@ def _read_table(path: Path, columns: int | None) -> np.ndarray:
         if not np.isfinite(values).all():
             raise SeriesFormatError(f"{path}, line {number}: NaN or infinite value")
         rows.append(values)
+        lines.append(number)
+    if with_lines:
+        return np.array(rows, dtype=np.float64).reshape(len(rows), columns), lines
     if columns is None:  # free layout: the values in file order, one row
         return np.array([v for row in rows for v in row], dtype=np.float64).reshape(1, -1)
     return np.array(rows, dtype=np.float64).reshape(len(rows), columns)  # (0, columns): empty
@@ -120,16 +126,16 @@ def read_ground_truth(path) -> dict[int, np.ndarray]:
     Raises
     ------
     SeriesFormatError
-        Naming the file and line (or row), when it is missing, a row has not 5 finite
+        Naming the file and line, when it is missing, a row has not 5 finite
         numbers, its frame is not a whole number >= 1, or its box has ``x2 < x1`` or
         ``y2 < y1``.
     """
     path = Path(path)
-    table = _read_table(path, 5)
+    table, lines = _read_table(path, 5, with_lines=True)
     boxes: dict[int, list] = {}
-    for number, (frame, x1, x2, y1, y2) in enumerate(table, start=1):
+    for number, (frame, x1, x2, y1, y2) in zip(lines, table, strict=True):
         if frame != int(frame) or frame < 1 or x2 < x1 or y2 < y1:
-            raise SeriesFormatError(f"{path}, row {number}: bad box "
+            raise SeriesFormatError(f"{path}, line {number}: bad box "
                                     f"(frame {frame}, x {x1}..{x2}, y {y1}..{y2})")
         boxes.setdefault(int(frame), []).append([x1 - 1, y1 - 1, x2 - 1, y2 - 1])
     return {k: np.array(v) for k, v in boxes.items()}
@@ -366,6 +372,9 @@ def load_gdxray(path) -> GDXraySeries:
         match = FRAME_PATTERN.match(entry.name)
         if match and entry.is_file():
             frame = int(match["frame"])
+            if frame == 0:  # frame p is row p of the poses, counted from 1
+                raise SeriesFormatError(f"{entry}: frame numbers start at 1 (_0001), "
+                                        "as the rows of ManipulatorPosition.txt")
             if frame in files:
                 raise SeriesFormatError(f"{entry}: a second image for frame {frame}")
             files[frame] = entry

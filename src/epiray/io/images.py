@@ -9,6 +9,9 @@ import numpy as np
 
 from .atomic import atomic_output
 
+# Formats that keep 16-bit grey values (OpenCV writes others with 8).
+SIXTEEN_BIT_SUFFIXES = (".png", ".tif", ".tiff", ".pgm")
+
 
 class ImageReadError(OSError):
     """An image file is missing, unreadable or not a grey-value image."""
@@ -32,12 +35,14 @@ def read_image(path) -> np.ndarray:
     Raises
     ------
     ImageReadError
-        Naming the file, when it does not exist or cannot be decoded.
+        Naming the file, when it does not exist, cannot be decoded, holds several images
+        (a multi-page TIFF) or is not of 8- or 16-bit pixels.
     """
     path = Path(path)
     if not path.is_file():
         raise ImageReadError(f"{path}: no such image file")
-    if path.suffix.lower() in (".tif", ".tiff"):
+    tiff = path.suffix.lower() in (".tif", ".tiff")
+    if tiff:
         import tifffile
 
         try:
@@ -48,10 +53,16 @@ def read_image(path) -> np.ndarray:
         image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if image is None:
             raise ImageReadError(f"{path}: cannot decode image (corrupt or unknown format)")
-    if image.ndim == 3:
-        if image.shape[2] == 4:
-            image = image[:, :, :3]
-        image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.shape[2] == 3 else image[..., 0]
+    if image.ndim == 3 and image.shape[2] in (1, 2):  # grey, grey and alpha
+        image = image[..., 0]
+    elif image.ndim == 3 and image.shape[2] in (3, 4):  # colour, and alpha: dropped
+        # tifffile gives the channels as stored (RGB), OpenCV as BGR.
+        image = cv2.cvtColor(np.ascontiguousarray(image[..., :3]),
+                             cv2.COLOR_RGB2GRAY if tiff else cv2.COLOR_BGR2GRAY)
+    elif image.ndim == 3:
+        raise ImageReadError(f"{path}: {image.shape[0]} images or planes of "
+                             f"{image.shape[2]} x {image.shape[1]} pixels in one file; "
+                             "expected one grey image")
     if image.ndim != 2:
         raise ImageReadError(f"{path}: expected a 2-D grey image, got shape {image.shape}")
     if image.dtype not in (np.uint8, np.uint16):
@@ -76,7 +87,9 @@ def write_image(path, image: np.ndarray) -> None:
     Raises
     ------
     ValueError
-        When ``image`` is not a 2-D uint8 or uint16 array.
+        When ``image`` is not a 2-D uint8 or uint16 array, OpenCV has no format for the
+        suffix, or a uint16 image would lose its 8 high bits in it (anything but
+        :data:`SIXTEEN_BIT_SUFFIXES`).
     OSError
         When the folder of ``path`` does not exist or OpenCV cannot encode the image.
     """
@@ -86,10 +99,24 @@ def write_image(path, image: np.ndarray) -> None:
         raise ValueError(f"{path}: can only write 2-D uint8/uint16 images, "
                          f"got {image.dtype} {image.shape}")
     suffix = path.suffix.lower()
+    tiff = suffix in (".tif", ".tiff")
+    if not tiff and not cv2.haveImageWriter(str(path)):
+        raise ValueError(f"{path}: no image format for the suffix {suffix!r} "
+                         "(.png or .tif keep 16 bits)")
+    if image.dtype == np.uint16 and suffix not in SIXTEEN_BIT_SUFFIXES:
+        # OpenCV would write 8 bits of it, with a warning on the console only.
+        raise ValueError(f"{path}: a {suffix} file holds 8 bits; write 16-bit images as "
+                         ".png or .tif")
     with atomic_output(path) as tmp:
-        if suffix in (".tif", ".tiff"):
+        if tiff:
             import tifffile
 
             tifffile.imwrite(tmp, image)
-        elif not cv2.imwrite(str(tmp), image):
-            raise OSError(f"{path}: OpenCV could not encode the image")
+        else:
+            try:
+                written = cv2.imwrite(str(tmp), image)
+            except cv2.error as error:  # e.g. 16 bits into a format of 8
+                raise OSError(f"{path}: OpenCV could not encode the image "
+                              f"({str(error).strip().splitlines()[-1]})") from None
+            if not written:
+                raise OSError(f"{path}: OpenCV could not encode the image")

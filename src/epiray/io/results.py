@@ -162,7 +162,7 @@ def read_results(path) -> dict:
     path = Path(path)
     document = read_json(path, "results file")
     if not isinstance(document, dict) or "detections" not in document:
-        raise ValueError(f"{path}: expected an object with 'flaws' and 'detections'")
+        raise ValueError(f"{path}: expected an object with 'detections' (and 'flaws')")
     document.setdefault("flaws", [])
     for k, det in enumerate(document["detections"]):
         try:
@@ -177,6 +177,8 @@ def read_results(path) -> dict:
         try:
             flaw["id"] = int(flaw["id"])
             flaw["position_mm"] = [float(v) for v in flaw["position_mm"]]
+            if len(flaw["position_mm"]) != 3:
+                raise ValueError("position_mm needs 3 values")
             flaw["frames"] = [int(v) for v in flaw.get("frames", [])]
         except (KeyError, TypeError, ValueError) as error:
             raise ValueError(f"{path}: flaw {k} is malformed ({error})") from None

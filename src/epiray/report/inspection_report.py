@@ -54,7 +54,21 @@ def _boxes(ax, boxes, colour, style="-", width=1.0, labels=None):
 def detections_figure(series, result, frames, truth=None):
     """Views with single-view potential flaws (yellow), tracked detections (red, flaw id;
     dotted where predicted in a gap of the track) and ground truth (green, dashed). Returns
-    a matplotlib Figure."""
+    a matplotlib Figure.
+
+    Parameters
+    ----------
+    series : GDXraySeries
+    result : InspectionResult
+    frames : list of int
+        The views shown, two to a row; each one of ``result.frames``.
+    truth : dict frame -> ndarray (K, 4), optional
+        Ground-truth boxes ``[x1, y1, x2, y2]``, px.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     cols = min(len(frames), 2)
     rows = int(np.ceil(len(frames) / cols))
     fig = _new_figure(6.4 * cols, 4.9 * rows)
@@ -76,7 +90,22 @@ def detections_figure(series, result, frames, truth=None):
 
 def epipolar_figure(series, result, volume, frame_a, frame_b):
     """Epipolar curves in ``frame_b`` of the flaws detected in ``frame_a``, with the flaws'
-    detections in ``frame_b`` (as in the paper's figures). Returns a Figure."""
+    detections in ``frame_b`` (as in the paper's figures). Returns a Figure.
+
+    Parameters
+    ----------
+    series : GDXraySeries
+    result : InspectionResult
+    volume : Box or Cylinder
+        The casting: the curves are thick over the depths inside it, thin 400 mm beyond
+        on either side.
+    frame_a, frame_b : int
+        The frame whose flaws' rays are drawn, and the frame they are drawn in.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     model, pose_a, pose_b = series.model, series.pose(frame_a), series.pose(frame_b)
     fig = _new_figure(6.6, 5.0)
     ax = fig.add_subplot(1, 1, 1)
@@ -114,7 +143,19 @@ def epipolar_figure(series, result, volume, frame_a, frame_b):
 
 def trajectory_figure(series, result, frame):
     """Each flaw's trajectory: the projection of its 3-D point in every frame (line) and its
-    detections (dots), over one frame's image. Returns a Figure."""
+    detections (dots), over one frame's image. Returns a Figure.
+
+    Parameters
+    ----------
+    series : GDXraySeries
+    result : InspectionResult
+    frame : int
+        The frame whose image is underneath.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     import matplotlib
 
     fig = _new_figure(6.6, 5.0)
@@ -138,14 +179,27 @@ def trajectory_figure(series, result, frame):
 
 
 def positions_figure(result, volume, truth_positions=None):
-    """The flaws' 3-D positions in the casting volume: top view (X, Y) and side view (r, Z)."""
+    """The flaws' 3-D positions in the casting volume: top view (X, Y) and side view (r, Z).
+
+    Parameters
+    ----------
+    result : InspectionResult
+    volume : Box or Cylinder
+        Drawn as its outline, mm.
+    truth_positions : array_like, (T, 3), optional
+        True flaw centres, casting coordinates, mm (circles).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     fig = _new_figure(9.0, 4.0)
     top, side = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
     p = np.array([f.position_mm for f in result.flaws]).reshape(-1, 3)
     if isinstance(volume, Box):
         lo, hi = np.array(volume.lower), np.array(volume.upper)
         top.plot([lo[0], hi[0], hi[0], lo[0], lo[0]], [lo[1], lo[1], hi[1], hi[1], lo[1]], "k-")
-        radius = np.hypot(p[:, 0], p[:, 1])
+        cx, cy = 0.0, 0.0  # the manipulator's axis
         side.plot([0, np.hypot(*np.maximum(abs(lo[:2]), abs(hi[:2])))], [lo[2], lo[2]], "k-")
         side.plot([0, np.hypot(*np.maximum(abs(lo[:2]), abs(hi[:2])))], [hi[2], hi[2]], "k-")
     else:
@@ -155,10 +209,10 @@ def positions_figure(result, volume, truth_positions=None):
         if volume.inner_radius > 0:
             top.plot(cx + volume.inner_radius * np.cos(t), cy + volume.inner_radius * np.sin(t),
                      "k:")
-        radius = np.hypot(p[:, 0] - cx, p[:, 1] - cy)
         side.plot([volume.inner_radius, volume.radius, volume.radius, volume.inner_radius,
                    volume.inner_radius], [volume.z_min, volume.z_min, volume.z_max,
                                           volume.z_max, volume.z_min], "k-")
+    radius = np.hypot(p[:, 0] - cx, p[:, 1] - cy)
     top.plot(p[:, 0], p[:, 1], "r+", ms=10, label="flaws")
     side.plot(radius, p[:, 2], "r+", ms=10)
     for flaw, r in zip(result.flaws, radius, strict=True):
@@ -167,7 +221,7 @@ def positions_figure(result, volume, truth_positions=None):
     if truth_positions is not None and len(truth_positions):
         t3 = np.asarray(truth_positions).reshape(-1, 3)
         top.plot(t3[:, 0], t3[:, 1], "go", mfc="none", label="truth")
-        side.plot(np.hypot(t3[:, 0], t3[:, 1]), t3[:, 2], "go", mfc="none")
+        side.plot(np.hypot(t3[:, 0] - cx, t3[:, 1] - cy), t3[:, 2], "go", mfc="none")
     top.set_aspect("equal")
     top.set_xlabel("X (mm)")
     top.set_ylabel("Y (mm)")
@@ -195,7 +249,26 @@ def _table(rows: list[list], header: list[str]) -> str:
 
 def inspection_report_html(series, result, *, volume, evaluation=None,
                            truth_positions=None, views: int = 4) -> str:
-    """The report as an HTML string (see :func:`write_inspection_report`)."""
+    """The report as an HTML string (see :func:`write_inspection_report`).
+
+    Parameters
+    ----------
+    series : GDXraySeries
+    result : InspectionResult
+    volume : Box or Cylinder
+        The casting volume inspected.
+    evaluation : list of dict, optional
+        :func:`~epiray.inspection.evaluation.evaluate_series` rows, shown with the misses.
+    truth_positions : array_like, (T, 3), optional
+        True flaw centres, casting coordinates, mm.
+    views : int
+        Views in the detections figure, spread over the frames with detections (over all
+        frames when fewer have them).
+
+    Returns
+    -------
+    str
+    """
     frames = result.frames
     with_flaws = [f for f in frames if len(result.detections[f])]
     pick = with_flaws if len(with_flaws) >= views else frames
@@ -262,7 +335,7 @@ def inspection_report_html(series, result, *, volume, evaluation=None,
             + "\n".join(parts) + "</body></html>\n")
 
 
-def write_inspection_report(path, series, result, *, volume=None, truth=None) -> None:
+def write_inspection_report(path, series, result, *, volume=None) -> None:
     """Write the HTML report of an inspection atomically.
 
     Parameters
@@ -273,8 +346,9 @@ def write_inspection_report(path, series, result, *, volume=None, truth=None) ->
     result : InspectionResult
     volume : Box or Cylinder, optional
         Default: the series' volume (:func:`epiray.inspection.series.series_volume`).
-    truth : dict, optional
-        Ground-truth boxes per frame; when given, the report shows the evaluation.
+
+    Where the series has ground truth (``ground_truth.txt``), the report shows the
+    evaluation against it; where it has ``flaws.json``, the true 3-D positions too.
     """
     from ..inspection.evaluation import evaluate_series
     from ..inspection.series import series_volume
@@ -284,7 +358,7 @@ def write_inspection_report(path, series, result, *, volume=None, truth=None) ->
     if volume is None:
         volume, _ = series_volume(series)
     evaluation = truth_positions = None
-    if truth is not None and series.has_ground_truth:
+    if series.has_ground_truth:
         document = results_to_dict(result)
         document["single_view_detections"] = results_to_dict(result, mode="single-view")[
             "detections"]

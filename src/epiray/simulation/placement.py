@@ -209,7 +209,7 @@ def flaw_contrast(flaw: Flaw, part: Phantom, model: ProjectionModel, poses: Sequ
 
 
 def truth_boxes(flaws: Sequence[Flaw], model: ProjectionModel, poses: dict[int, Pose],
-                image_size, detector: Detector | None = None) -> tuple[dict, dict]:
+                image_size, detector: Detector | None = None) -> tuple[dict, dict, dict]:
     """Ground-truth boxes per frame and the frames of each flaw.
 
     A flaw has a box in a frame when its centre is inside the field of view (with a margin)

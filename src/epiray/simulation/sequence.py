@@ -8,9 +8,7 @@ run never leaves a half-written series under the requested name.
 
 from __future__ import annotations
 
-import os
 import shutil
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry import HyperbolicModel, Pose
-from ..io.atomic import default_mode
+from ..io.atomic import temporary_folder_beside
 from ..io.flaws import FLAWS_FILE, write_flaws
 from ..io.gdxray import (
     MODEL_FILE,
@@ -145,8 +143,7 @@ def prepare_output(out_dir, overwrite: bool) -> tuple[Path, Path]:
         if any(out.iterdir()) and not (out / POSES_FILE).exists():
             raise OSError(f"{out}: not empty and not a series folder; refusing to replace it")
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    os.chmod(tmp, default_mode(folder=True))  # mkdtemp's folders are private (0700)
+    tmp = temporary_folder_beside(out)
     return out, tmp
 
 

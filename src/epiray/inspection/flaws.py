@@ -174,7 +174,9 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
     it has no size. The flaws are taken strongest first, and with ``copies`` each flaw's
     ghosts (its image in the copy views the references are the mean of) are taken out of
     the references the fainter flaws are fitted and measured against, once its appearance's
-    point is accepted.
+    point is accepted. Against references a flaw of one track whose appearance's point is not
+    accepted and whose point leaves an RMS residual over ``params.max_rms_px`` is no flaw:
+    its track is refused, with the reason.
 
     Parameters
     ----------
@@ -238,15 +240,27 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
                                    radius, masks=own_masks, robust_px=params.robust_px)
             if (fit is not None and fit.moved_px <= params.joint_max_move_px
                     and np.linalg.norm(fit.position - position) <= params.appearance_max_move_mm):
-                if copies is not None and params.symmetry_order > 1:
-                    _subtract_ghosts(references, private, viewset, fit, copies,
-                                     params.symmetry_order)
                 position, appearance = fit.position, fit
                 pixels = pixels.copy()
                 pixels[np.searchsorted(views, fit.views)] = fit.pixels
                 residuals = np.linalg.norm(viewset.project(position[None], views)[:, 0]
                                            - pixels, axis=1)
         rms = float(np.sqrt(np.nanmean(residuals ** 2)))
+        if (mean_references is not None and appearance is None and len(members) == 1
+                and rms > params.max_rms_px):
+            # Against references a flaw is one void: its appearance registers on its views,
+            # or at least its centres fit one point as a track's peaks must. The residue of a
+            # copy's misalignment along an edge passed the median test of its final centres
+            # (verification), but it does neither. A merged flaw's point fitting no view is
+            # a merge of two flaws (two pores 6 mm apart in depth: 4.5 px), not a false one.
+            for track in members:
+                track.accepted = False
+                track.reason = (f"residual {rms:.2f} px of the flaw's final point "
+                                f"(> {params.max_rms_px})")
+            continue
+        if appearance is not None and copies is not None and params.symmetry_order > 1:
+            _subtract_ghosts(references, private, viewset, appearance, copies,
+                             params.symmetry_order)
         flaw = Flaw(0, position, [order[k] for k in views], pixels, boxes, rms,
                     max(t.score for t in members), viewset.position_sigma(views, position,
                                                                           residuals),

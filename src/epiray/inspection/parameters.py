@@ -26,8 +26,11 @@ chosen (three standard deviations), written on the rim pores of those seeds and 
 on 110-117, generated before it; ``clean_references``, a switch without a number, was
 written on two superimposed misses at another flaw's symmetric place (seeds 11 and 83) and
 a pore placed under the ghost of C0001's largest flaw, and measured on all the seeds of the
-benchmark and on 120-135 (see ``docs/inspection.md``, ``benchmarks/inspection.py`` and the
-notes of issue 5).
+benchmark and on 120-135; ``max_rms_px`` on the final centres of a flaw of one track whose
+appearance's point is not accepted, a threshold kept from the tracks, was written on the
+seven false flaws of the benchmark's simulated series, checked against C0001's flaws and
+measured on 120-135, where it first refused a merge of two flaws (see
+``docs/inspection.md``, ``benchmarks/inspection.py`` and the notes of issue 5).
 """
 
 from __future__ import annotations
@@ -135,7 +138,9 @@ class InspectionParameters:
     min_views : int
         A flaw must be detected in at least this many views.
     max_rms_px : float
-        Largest RMS reprojection residual of an accepted flaw, px.
+        Largest RMS reprojection residual of a refined track (its peaks), px; against
+        references also of its final centres where it is a flaw of its own (merged with no
+        other) whose appearance's point was not accepted.
     max_final_rms_px : float
         Largest RMS residual once the final sub-pixel centres are fitted, px: the centres
         of a real blob fit one 3-D point; those fitted along an edge or a seam do not.

@@ -21,7 +21,8 @@ from .physics import ALUMINIUM, Material
 
 
 def check_rays(origin, directions) -> tuple[np.ndarray, np.ndarray]:
-    """Validate a common origin (3,) and unit directions (N, 3); returns float64 copies.
+    """Validate a common origin (3,) and unit directions (N, 3), as float64 arrays (views of
+    the inputs where they are float64 already, copies otherwise).
 
     Parameters
     ----------

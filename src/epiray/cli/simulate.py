@@ -11,8 +11,9 @@ import numpy as np
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from ..io.atomic import write_text_atomic
 from ._app import app, console
-from .output import atomic_output, check_output_paths
+from .output import check_output_paths
 
 simulate_app = typer.Typer(help="Simulate X-ray images: a calibration plate, a wheel sequence, "
                            "or synthetic flaws on a real series.", no_args_is_help=True)
@@ -115,8 +116,7 @@ def plate_command(
     detector, noise = _detector(bits, noise_free)
     image = render(model, phantom, pose, detector=detector, energy_kev=energy, seed=seed,
                    noise=noise, supersample=supersample)
-    with atomic_output(out) as tmp:
-        write_image(tmp, image)
+    write_image(out, image)  # atomic itself
     truth = {"plate": {"pitch_mm": pitch, "hole_diameter_mm": hole, "thickness_mm": thickness,
                        "rows": rows, "cols": cols, "margin_mm": plate.margin_mm,
                        "marker": [list(m) for m in spec.marker] if marker else None,
@@ -132,8 +132,7 @@ def plate_command(
                       "pixels": (model.project(particles.centres, pose, on_invalid="nan")
                                  .tolist() if dust else [])}}
     sidecar = out.with_suffix(".json")
-    with atomic_output(sidecar) as tmp:
-        tmp.write_text(json.dumps(truth, indent=1))
+    write_text_atomic(sidecar, json.dumps(truth, indent=1))
     console.print(f"wrote {out} ({image.shape[1]} x {image.shape[0]}, {image.dtype}) "
                   f"and {sidecar}")
 
@@ -215,6 +214,5 @@ def compare_command(
     if image.dtype != np.uint8:
         image = (image // 257).astype(np.uint8)
     gap = np.full((image.shape[0], 8), 255, dtype=np.uint8)
-    with atomic_output(out) as tmp:
-        write_image(tmp, np.hstack([image, gap, simulated]))
+    write_image(out, np.hstack([image, gap, simulated]))
     console.print(f"wrote {out}: {real.name} frame {frame} (left) and the simulation (right)")

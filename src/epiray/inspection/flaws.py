@@ -253,10 +253,9 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
             # copy's misalignment along an edge passed the median test of its final centres
             # (verification), but it does neither. A merged flaw's point fitting no view is
             # a merge of two flaws (two pores 6 mm apart in depth: 4.5 px), not a false one.
-            for track in members:
-                track.accepted = False
-                track.reason = (f"residual {rms:.2f} px of the flaw's final point "
-                                f"(> {params.max_rms_px})")
+            members[0].accepted = False
+            members[0].reason = (f"residual {rms:.2f} px of the flaw's final point "
+                                 f"(> {params.max_rms_px})")
             continue
         if appearance is not None and copies is not None and params.symmetry_order > 1:
             _subtract_ghosts(references, private, viewset, appearance, copies,

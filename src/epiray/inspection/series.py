@@ -51,7 +51,7 @@ def series_volume(series: GDXraySeries) -> tuple[Box | Cylinder, str]:
     """
     path = Path(series.path) / VOLUME_FILE
     if path.is_file():
-        return volume_from_dict(_read_volume_file(path)), str(path)
+        return _read_volume_file(path)[0], str(path)
     if series.name.upper() == "C0001":
         return C0001_VOLUME, "documented C0001 wheel volume"
     return GENERIC_VOLUME, "generic cylinder (no casting_volume.json)"
@@ -125,8 +125,7 @@ def part_symmetry(series: GDXraySeries) -> int:
     path = Path(series.path) / VOLUME_FILE
     if not path.is_file():
         return 0
-    data = _read_volume_file(path)
-    order = data.get("symmetry_order", 0)
+    order = _read_volume_file(path)[1].get("symmetry_order", 0)
     # JSON's true is an int to Python, and 5.0 or "5" say more than the file should.
     if isinstance(order, bool) or not isinstance(order, int) or order < 0:
         raise ValueError(f"{path}: symmetry_order must be a whole number >= 0 (0 or 1: no "
@@ -134,8 +133,8 @@ def part_symmetry(series: GDXraySeries) -> int:
     return order
 
 
-def _read_volume_file(path: Path) -> dict:
-    """casting_volume.json as a dict whose volume entry is checked, or a ValueError naming it."""
+def _read_volume_file(path: Path) -> tuple[Box | Cylinder, dict]:
+    """casting_volume.json: its volume and the whole document, or a ValueError naming it."""
     try:
         data = json.loads(path.read_text())
     except OSError as error:
@@ -143,10 +142,9 @@ def _read_volume_file(path: Path) -> dict:
     except (json.JSONDecodeError, UnicodeDecodeError) as error:
         raise ValueError(f"{path}: not valid JSON ({error})") from None
     try:
-        volume_from_dict(data)
+        return volume_from_dict(data), data
     except ValueError as error:
         raise ValueError(f"{path}: not a casting volume ({error})") from None
-    return data
 
 
 def inspect_series(series, params: InspectionParameters | None = None, *, volume=None,
@@ -189,8 +187,8 @@ def inspect_series(series, params: InspectionParameters | None = None, *, volume
                          f"({len(images)} left){': ' + reasons if reasons else ''}")
     poses = {f: series.pose(f) for f in images}
     params = params or InspectionParameters()
-    if params.symmetry_order == 0 and part_symmetry(series) > 1:
-        params = replace(params, symmetry_order=part_symmetry(series))
+    if params.symmetry_order == 0 and (order := part_symmetry(series)) > 1:
+        params = replace(params, symmetry_order=order)
     result = inspect_sequence(images, poses, series.model, volume, params, threads=threads)
     result.messages.extend(f"frame {f} skipped: {r}" for f, r in skipped)
     return result, skipped, source

@@ -293,3 +293,53 @@ def test_a_stronger_flaw_s_ghost_is_taken_out_of_the_references():
             centre = (slice(y - 3, y + 4), slice(x - 3, x + 4))
             assert (references[k] - backgrounds[0])[centre].mean() > 8.0  # not written to
             assert abs((cleaned[k] - backgrounds[0])[centre].mean()) < 0.3
+
+
+def _gain_scene(views: ViewSet, seed: int):
+    """A round void under a contrast gain that falls across it along the casting's X axis
+    (as the camera's response makes it beside a bright region, turning with the part):
+    its log images, references and the gain maps."""
+    images, references = _scene(views, [(TRUTH, 6.0)], 3.0, 0.3, seed)
+    gains = []
+    for k in range(len(views)):
+        x, y = views.project(TRUTH[None], [k])[0, 0]
+        rows, cols = np.mgrid[int(y) - 40:int(y) + 41, int(x) - 40:int(x) + 41]
+        plane = views.back_project_to_plane(np.array([k]), np.stack(
+            [cols.ravel(), rows.ravel()], axis=1)[None].astype(np.float64), TRUTH[2])[0]
+        gain = np.ones(images[k].shape, np.float32)
+        gain[rows, cols] = np.clip(0.5 + 0.25 * (plane[:, 0] - TRUTH[0]), 0.05, 1.0).reshape(
+            rows.shape)
+        # the void's contrast is the gain times its missing metal
+        images[k] = (references[k] + gain * (images[k] - references[k])).astype(np.float32)
+        gains.append(gain)
+    return images, references, gains
+
+
+def test_with_the_contrast_gain_a_void_is_placed_on_its_missing_metal_not_its_image():
+    """The image's centroid leans to where the gain is high; divided by the gain, the
+    void's missing metal is centred on its point again."""
+    views = _views()
+    ids = np.arange(len(views))
+    plain, corrected = [], []
+    for seed in range(3):
+        images, references, gains = _gain_scene(views, seed)
+        plain.append(appearance_point(views, images, references, ids, START, 12.0).position)
+        corrected.append(appearance_point(views, images, references, ids, START, 12.0,
+                                          gains=gains).position)
+    plain, corrected = np.array(plain) - TRUTH, np.array(corrected) - TRUTH
+    assert plain[:, 0].min() > 0.25  # towards the higher gain, +X (0.31-0.32 mm)
+    assert np.abs(corrected[:, 0]).max() < 0.05  # 0.00-0.02 mm
+    assert np.abs(corrected[:, 1]).max() < 0.05
+    # the depth as noisy as without the gain: a tenth of a pixel is 0.15 mm of it here
+    assert np.linalg.norm(corrected, axis=1).max() < 0.3
+
+
+def test_a_gain_of_one_everywhere_changes_nothing_but_the_rounding():
+    views = _views()
+    ids = np.arange(len(views))
+    images, references = _scene(views, [(TRUTH, 6.0)], 3.0, 0.5, 0)
+    ones = [np.ones(image.shape, np.float32) for image in images]
+    plain = appearance_point(views, images, references, ids, START, 12.0)
+    same = appearance_point(views, images, references, ids, START, 12.0, gains=ones)
+    assert np.abs(same.position - plain.position).max() < 1e-6
+    assert same.views.tolist() == plain.views.tolist()

@@ -12,6 +12,8 @@ import typer
 
 import epiray.cli.inspect  # noqa: F401  (registers the commands until commands.py does)
 from cli_helpers import run_cli
+from epiray.inspection.series import VOLUME_FILE as VOLUME
+from epiray.io.gdxray import RESPONSE_FILE as RESPONSE
 from epiray.io.gdxray import (
     write_ground_truth,
     write_hyperbolic_model,
@@ -287,7 +289,7 @@ def test_frames_option_and_bad_volume(series_dir, tmp_path, capsys):
     assert code != 0 and "box" in stderr
 
 
-@pytest.mark.parametrize("text, problem", [
+@pytest.mark.parametrize("name, text, problem", [(VOLUME, text, problem) for text, problem in [
     ('{"cylinder": {"radius": "x", "z_min": 0, "z_max": 1}}',
      "cylinder 'radius' must be a finite number (mm), got \"x\""),
     ('{"cylinder": {"radius": 5}}', "cylinder lacks z_min, z_max"),
@@ -304,17 +306,23 @@ def test_frames_option_and_bad_volume(series_dir, tmp_path, capsys):
      "symmetry_order must be a whole number >= 0"),
     ("[]", "a casting volume is a JSON object, got list"),
     ("{not json", "not valid JSON"),
-])
-def test_a_bad_casting_volume_file_is_named_with_its_problem(series_dir, tmp_path, capsys,
-                                                              text, problem):
+]] + [(RESPONSE, text, problem) for text, problem in [
+    ('{"dark_grey": 12, "gamma": 0.5, "glare": 0.04}', "lacks glare_sigma_px"),
+    ('{"dark_grey": 12, "gamma": -1, "glare": 0.04, "glare_sigma_px": 60}',
+     "gamma must be > 0"),
+    ("{not json", "not valid JSON"),
+]])
+def test_a_bad_series_json_file_is_named_with_its_problem(series_dir, tmp_path, capsys,
+                                                           name, text, problem):
+    """casting_volume.json and camera_response.json: each entry checked, the file named."""
     folder = tmp_path / "T0001"
     shutil.copytree(series_dir, folder)
-    (folder / "casting_volume.json").write_text(text)
+    (folder / name).write_text(text)
     out = tmp_path / "results.json"
     code, _, stderr = run_cli(["inspect", folder, "-o", out], capsys)
     assert code == 2 and "Traceback" not in stderr
     message = " ".join(stderr.split())  # the console folds long lines
-    assert str(folder / "casting_volume.json") in message and problem in message
+    assert str(folder / name) in message and problem in message
     assert not out.exists()
 
 
@@ -365,3 +373,4 @@ def test_positions_figure_measures_truth_and_flaws_from_the_same_axis():
     flaw, = [line for line in side.lines if line.get_marker() == "+"]
     truth, = [line for line in side.lines if line.get_marker() == "o"]
     assert flaw.get_xdata()[0] == truth.get_xdata()[0] == np.hypot(30.0, 30.0)
+

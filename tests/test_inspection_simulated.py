@@ -18,6 +18,7 @@ from epiray.inspection.evaluation import box_matches, evaluate_flaws
 from epiray.inspection.ground_truth import link_ground_truth
 from epiray.inspection.parameters import InspectionParameters
 from epiray.inspection.potential import casting_mask
+from epiray.inspection.radiometry import CameraResponse
 from epiray.inspection.series import VOLUME_FILE, part_symmetry, series_volume
 from epiray.inspection.views import ViewSet
 from epiray.io.flaws import read_flaws
@@ -104,6 +105,8 @@ def test_simulated_series_carries_its_casting_volume_and_symmetry(wheel_series):
     volume, _ = series_volume(series)
     assert volume.radius == Wheel().flange_radius
     assert result.parameters.symmetry_order == 5
+    # and its camera's response, which places the flaws on their missing metal
+    assert result.camera_response == CameraResponse.from_dict(Detector().camera_response())
 
 
 def test_simulated_flaws_are_visible_where_they_are_placed(wheel_series):

@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from epiray import load_gdxray
+from epiray.inspection.radiometry import CameraResponse
+from epiray.inspection.series import camera_response
 from epiray.io.flaws import read_flaws
 from epiray.simulation import (
     AnnulusRegion,
@@ -43,6 +45,8 @@ def test_series_reads_back(wheel_series):
         visible = [r for r in records if frame in r["frames"]]
         assert len(series.ground_truth(frame)) == len(visible)
     assert sum(len(r["frames"]) for r in records) >= 5 * 3
+    # the detector's grey scale and glare, which the inspection places flaws with
+    assert camera_response(series) == CameraResponse(12.0, 0.5, 0.04, 60.0)
 
 
 def test_flaws_json_records_each_flaws_volume_and_its_box_in_each_frame(wheel_series):
@@ -172,6 +176,7 @@ def test_superimpose_on_c0001(c0001, tmp_path):
                             shrinkage_fraction=0.0)
     series = load_gdxray(out)
     assert series.frames == c0001.frames
+    assert camera_response(series) is None  # a real series' camera is not known
     records = read_flaws(out / "flaws.json")
     assert len(records) == 3
     for frame in (1, 10, 20, 30):

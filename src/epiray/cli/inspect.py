@@ -162,6 +162,8 @@ def inspect_command(
         console.print(f"[yellow]warning:[/yellow] {message}", highlight=False)
     params = result.parameters.to_dict()
     params["casting_volume"] = source
+    params["camera_response"] = (None if result.camera_response is None
+                                 else result.camera_response.to_dict())
     document = results_to_dict(result, mode="single-view" if single_view else "tracked",
                                series=str(series), skipped=skipped, parameters=params)
     if not single_view:  # kept so that `evaluate` can show what tracking removes
@@ -176,6 +178,8 @@ def inspect_command(
                     f"-> {output}", highlight=False)
     if result.references:
         Console().print(_references_line(result), highlight=False)
+    if result.camera_response is not None:
+        Console().print(_response_line(result.camera_response), highlight=False)
     if result.flaws and not single_view:
         Console(width=120).print(_flaw_table(result.flaws))
     if report is not None:
@@ -194,6 +198,13 @@ def _references_line(result) -> str:
     tolerated = statistics.median(n["tolerance_px"] for n in notes)
     return (f"references from symmetric copies in {len(notes)} of {len(result.frames)} "
             f"views: {measured}{tolerated:.2f} px tolerated (median)")
+
+
+def _response_line(response) -> str:
+    """One line on the camera's response the flaws were placed with."""
+    return (f"flaws placed on their missing metal through the camera's response "
+            f"(camera_response.json): dark {response.dark_grey:g}, gamma {response.gamma:g}, "
+            f"glare {100 * response.glare:g} % over {response.glare_sigma_px:g} px")
 
 
 def _flaw_table(flaws) -> Table:

@@ -26,6 +26,14 @@ Here the model is the flaw's own appearance:
    plane, onto the template's centroid: the flaw's positive mass, which for a cluster is
    the centroid of its voids' missing metal (in the log image a void adds its chord).
 
+With the camera's response (:mod:`epiray.inspection.radiometry`) a void adds its chord times
+the view's contrast *gain* at each pixel, which glare and the dark level make fall steeply
+on the dark side of a thickness gradient. The views are then registered to the missing
+metal itself (each grid point's least-squares fit of the other views' patches as their gain
+times it; a view's window is modelled as its gain times that), and the point is moved onto
+the missing metal's centroid. The template kept (:attr:`AppearanceFit.template`, which
+renders the flaw's image into a view) is the mean image still.
+
 Three rounds, each on the windows around the point as it then is. The template must cover
 the flaw's whole image, or the background fitted on its ring takes the flaw's edge for
 background: a flaw's boxes (whose radius the detections' features measure within 12 px) are
@@ -93,6 +101,12 @@ class AppearanceFit:
         """Half the template's side, mm."""
         return (self.template.shape[0] - 1) / 2 * self.spacing_mm
 
+    @property
+    def disc_radius_px(self) -> float:
+        """Radius of the flaw's image in the template, inside the ring its background is
+        fitted on, px of the views (``RING`` of its half side)."""
+        return RING * (self.template.shape[0] - 1) / 2 * GRID_PX
+
     def render(self, views: ViewSet, view: int, pixels: np.ndarray, turn_rad: float = 0.0
                ) -> np.ndarray:
         """The flaw's image at pixels of a view, as its template shows it.
@@ -130,7 +144,8 @@ class _Stack:
     """Per-view square windows, stacked (V, L, L): the log image minus the reference ``y``,
     the reference's gradients ``ref_x``, ``ref_y``, where it is known ``known``; each
     window's corner pixel ``corner`` (V, 2) and where its views stand among those asked
-    for, ``picked`` (V,)."""
+    for, ``picked`` (V,); with the camera's response, the contrast ``gain`` (V, L, L) of
+    :func:`~epiray.inspection.radiometry.contrast_gain`."""
 
     y: np.ndarray
     ref_x: np.ndarray
@@ -138,6 +153,7 @@ class _Stack:
     known: np.ndarray
     corner: np.ndarray
     picked: np.ndarray
+    gain: np.ndarray | None = None
 
 
 def _window(image: np.ndarray, gx: int, gy: int, half: int, fill: float) -> np.ndarray:
@@ -154,11 +170,12 @@ def _window(image: np.ndarray, gx: int, gy: int, half: int, fill: float) -> np.n
 
 def _stack(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray | None],
            masks: Sequence[np.ndarray] | None, view_ids: np.ndarray, projected: np.ndarray,
-           half: int) -> _Stack | None:
+           half: int, gains: Sequence[np.ndarray | None] | None = None) -> _Stack | None:
     """The windows of side ``2 half + 1`` around the point's projections ``projected``
     (V, 2) in the views ``view_ids``, in those that have a reference (and, with ``masks``, the
-    casting) anywhere in theirs (what a view must know is :func:`_template`'s to judge)."""
-    ys, refs, known, corners, kept = [], [], [], [], []
+    casting) anywhere in theirs (what a view must know is :func:`_template`'s to judge);
+    with ``gains`` (per view, (H, W)), their windows too."""
+    ys, refs, known, corners, kept, gain = [], [], [], [], [], []
     for position, (k, x) in enumerate(zip(view_ids, projected, strict=True)):
         if references[k] is None:
             continue
@@ -176,11 +193,15 @@ def _stack(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray | N
         known.append(covered)
         corners.append((gx - half, gy - half))
         kept.append(position)
+        if gains is not None:
+            gain.append(np.ones_like(ref) if gains[k] is None
+                        else _window(gains[k], gx, gy, half, 0.0))
     if len(kept) < MIN_VIEWS:
         return None
     ref_y, ref_x = np.gradient(np.stack(refs), axis=(1, 2))
     return _Stack(np.stack(ys), ref_x, ref_y, np.stack(known),
-                  np.array(corners, dtype=np.float64), np.array(kept, dtype=int))
+                  np.array(corners, dtype=np.float64), np.array(kept, dtype=int),
+                  np.stack(gain) if gains is not None else None)
 
 
 def _window_pixels(st: _Stack) -> np.ndarray:
@@ -220,11 +241,12 @@ def _sample(stacks: Sequence[np.ndarray], rows: np.ndarray, cols: np.ndarray,
 
 
 def _template(st: _Stack, pixels: np.ndarray, grid: tuple[np.ndarray, np.ndarray],
-              radius_mm: float) -> tuple[np.ndarray, np.ndarray]:
+              radius_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Each view's background-free patch on the grid of offsets ``grid`` (X, Y; (S,) each,
     mm) around the point, whose projections are ``pixels`` (V, S, 2): (V, S), NaN where
-    unknown; and which views are usable (V,): they know ``MIN_COVERED`` of the flaw's disc
-    (within ``RING`` of ``radius_mm``) and ``MIN_RING_COVERED`` of the ring beyond it."""
+    unknown; which views are usable (V,): they know ``MIN_COVERED`` of the flaw's disc
+    (within ``RING`` of ``radius_mm``) and ``MIN_RING_COVERED`` of the ring beyond it; and
+    with ``st.gain``, the contrast gain on the grid (V, S), else None."""
     gx, gy = grid
     u, v = np.nan_to_num(pixels, nan=-1e6).transpose(2, 0, 1)  # no image: outside
     rows, cols = v - st.corner[:, 1, None], u - st.corner[:, 0, None]
@@ -245,7 +267,8 @@ def _template(st: _Stack, pixels: np.ndarray, grid: tuple[np.ndarray, np.ndarray
     # flaw's image can lie.
     usable = (((known & ~outer).sum(axis=1) >= MIN_COVERED * (~outer).sum())
               & (ring.sum(axis=1) >= MIN_RING_COVERED * outer.sum()))
-    return patches, usable
+    gain = None if st.gain is None else _sample([st.gain], rows, cols, [0.0])[0]
+    return patches, usable, gain
 
 
 def _register(st: _Stack, x: np.ndarray, j2: np.ndarray, offsets: np.ndarray,
@@ -255,7 +278,8 @@ def _register(st: _Stack, x: np.ndarray, j2: np.ndarray, offsets: np.ndarray,
     and whether the view is usable: the template's amplitude there positive, the shift
     under ``MAX_SHIFT_PX`` (V,). ``offsets`` (V, L L, 2) mm: where each window pixel's ray
     meets the template's plane, from the point; a view's shift moves them by its inverse
-    through ``j2`` (V, 2, 2) px/mm."""
+    through ``j2`` (V, 2, 2) px/mm. With the contrast gain ``st.gain``, the templates are of
+    missing metal, and a view's image of it is the template times its gain at each pixel."""
     n = (templates.shape[1] - 1) // 2
     grad_y, grad_x = np.gradient(templates, spacing, axis=(1, 2))
     half = (st.y.shape[1] - 1) // 2
@@ -269,6 +293,7 @@ def _register(st: _Stack, x: np.ndarray, j2: np.ndarray, offsets: np.ndarray,
     fixed = np.stack([np.ones_like(u), u, v, st.ref_x.reshape(u.shape),
                       st.ref_y.reshape(u.shape)], axis=2)
     data = st.y.reshape(u.shape) * weight
+    gain = None if st.gain is None else st.gain.reshape(u.shape)
     inverse_j = np.linalg.inv(j2)
     shift = np.zeros((count, 2))
     amplitude = np.zeros(count)
@@ -278,6 +303,8 @@ def _register(st: _Stack, x: np.ndarray, j2: np.ndarray, offsets: np.ndarray,
         gy = offsets[:, :, 1] - moved[:, 1]
         ri, ci = gy / spacing + n, gx / spacing + n
         t, tx, ty = _sample([templates, grad_x, grad_y], ri, ci, [0.0, 0.0, 0.0])
+        if gain is not None:
+            t, tx, ty = t * gain, tx * gain, ty * gain
         design = np.concatenate([t[..., None], fixed], axis=2) * weight[..., None]
         beta, inverse = _solve(design, data)
         residual = _residual(design, data, beta)
@@ -348,10 +375,34 @@ def _extent_px(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray
     return float(below[0]) if below.size else float(outer)
 
 
+def _missing_metal(patches: np.ndarray, gain: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """The void's ``50 mu l`` at each grid point (S,): the least-squares fit of the views'
+    patches (V, S) as their contrast ``gain`` (V, S) times it, over the views ``seen`` there
+    (V, S); 0 where none has a gain."""
+    weight = np.where(seen, gain, 0.0)
+    power = (weight * weight).sum(axis=0)
+    fitted = (weight * np.where(seen, patches, 0.0)).sum(axis=0)
+    return np.where(power > 0, fitted / np.where(power > 0, power, 1.0), 0.0)
+
+
+def _missing_metal_without_each(patches: np.ndarray, gain: np.ndarray, seen: np.ndarray
+                                 ) -> np.ndarray:
+    """:func:`_missing_metal` of the views other than each (V, S): with the view's own where
+    no other view has a gain."""
+    weight = np.where(seen, gain, 0.0)
+    power = weight * weight
+    fitted = weight * np.where(seen, patches, 0.0)
+    power_others = power.sum(axis=0)[None] - power
+    fitted_others = fitted.sum(axis=0)[None] - fitted
+    own = np.where(power > 0, fitted / np.where(power > 0, power, 1.0), 0.0)
+    return np.where(power_others > 1e-12 * power.sum(axis=0)[None],
+                    fitted_others / np.where(power_others > 0, power_others, 1.0), own)
+
+
 def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
             references: Sequence[np.ndarray | None], masks: Sequence[np.ndarray] | None,
             view_ids: np.ndarray, start: np.ndarray, radius_px: float, rounds: int,
-            robust_px: float
+            robust_px: float, gains: Sequence[np.ndarray | None] | None = None
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float] | None:
     """:func:`appearance_point`'s rounds with the template's radius ``radius_px``: the point
     (3,) mm, the views registered (V,), their centres (V, 2) px, and the last round's
@@ -366,7 +417,7 @@ def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
         scale = float(np.median(np.sqrt(np.abs(np.linalg.det(j2)))))
         stretch = float(np.max(np.linalg.svd(j2, compute_uv=False))) / scale
         half = int(np.ceil(radius_px * stretch)) + 2
-        st = _stack(log_images, references, masks, view_ids, x, half)
+        st = _stack(log_images, references, masks, view_ids, x, half, gains)
         if st is None:
             return None
         x, j2 = x[st.picked], j2[st.picked]  # the views with a window
@@ -380,7 +431,8 @@ def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
         plane = point + np.stack([gx, gy, np.zeros_like(gx)], axis=1)
         grid_centre = point.copy()
         picked = view_ids[st.picked]
-        patches, usable = _template(st, views.project(plane, picked), (gx, gy), radius_mm)
+        patches, usable, gain = _template(st, views.project(plane, picked), (gx, gy),
+                                          radius_mm)
         if usable.sum() < MIN_VIEWS:
             return None
         seen = np.isfinite(patches) & usable[:, None]
@@ -394,6 +446,8 @@ def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
         others = count[None] - seen
         loo = np.where(others > 0, (total[None] - np.where(seen, patches, 0.0))
                        / np.maximum(others, 1), template[None])
+        if gain is not None:  # of the others' missing metal, which the view's gain images
+            loo = _missing_metal_without_each(patches, gain, seen)
         side = 2 * n + 1
         offsets = views.back_project_to_plane(picked, _window_pixels(st), float(point[2]))
         offsets -= point[:2]
@@ -406,6 +460,10 @@ def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
         centres = x[good] + shift[good]
         point, _ = views.robust_refine(registered, centres, point, robust_px)
         mass = np.clip(template, 0.0, None) * disc
+        if gain is not None:
+            # the centroid of the void's missing metal, not of its image through the camera
+            metal = np.clip(_missing_metal(patches, gain, seen), 0.0, None) * disc
+            mass = metal if metal.sum() > 0 else mass
         offset = np.array([(mass * gx).sum(), (mass * gy).sum()]) / mass.sum()
         point[:2] += offset
         fit = (registered, centres + j2[good] @ offset,
@@ -416,7 +474,8 @@ def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
 def appearance_point(views: ViewSet, log_images: Sequence[np.ndarray],
                      references: Sequence[np.ndarray | None], view_ids, start,
                      radius_px: float, *, masks: Sequence[np.ndarray] | None = None,
-                     rounds: int = 3, robust_px: float = 1.0) -> AppearanceFit | None:
+                     rounds: int = 3, robust_px: float = 1.0,
+                     gains: Sequence[np.ndarray | None] | None = None) -> AppearanceFit | None:
     """A flaw's 3-D point from its views registered on its own appearance.
 
     Parameters
@@ -446,6 +505,15 @@ def appearance_point(views: ViewSet, log_images: Sequence[np.ndarray],
         Template-and-registration rounds (at least 1).
     robust_px : float
         Scale of the Cauchy weights of the triangulation of the registered centres, px.
+    gains : sequence of ContrastGain or ndarray (H, W), optional
+        Per view the contrast gain of the camera's response
+        (:class:`~epiray.inspection.radiometry.ContrastGain`, or the whole view's
+        :func:`~epiray.inspection.radiometry.contrast_gain`): each view is then registered
+        to the void's missing metal (the others' patches fitted as their gain times it),
+        its window modelled as its own gain times that, and the point is moved onto the
+        missing metal's centroid instead of the mean image's. Where glare and the dark
+        level compress the contrast on the dark side of a steep thickness gradient, the
+        image's centroid leans towards the bright side.
 
     Returns
     -------
@@ -470,10 +538,10 @@ def appearance_point(views: ViewSet, log_images: Sequence[np.ndarray],
     fit = None
     if extent > RING * radius_px:  # the flaw reaches into the ring its background is fitted on
         fit = _rounds(views, log_images, references, masks, view_ids, start, extent / RING,
-                      rounds, robust_px)
+                      rounds, robust_px, gains)
     if fit is None:  # or its larger window is not covered in enough views
         fit = _rounds(views, log_images, references, masks, view_ids, start, radius_px,
-                      rounds, robust_px)
+                      rounds, robust_px, gains)
     if fit is None:
         return None
     point, registered, pixels, template, centre, spacing = fit

@@ -161,7 +161,8 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
                   mean_references: Sequence[np.ndarray | None] | None = None,
                   log_images: Sequence[np.ndarray] | None = None,
                   masks: Sequence[np.ndarray] | None = None,
-                  copies: Sequence[list | None] | None = None):
+                  copies: Sequence[list | None] | None = None,
+                  gains: Sequence[np.ndarray | None] | None = None):
     """Merge accepted tracks into flaws; boxes per view (union over merged tracks), and
     (``params.fill_gaps``) the predicted boxes of the flaws' gaps.
 
@@ -202,6 +203,9 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
     copies : sequence of list or None, optional
         Per view the copy views its reference is the mean of,
         :attr:`~epiray.inspection.background.SymmetricBackground.copies` (None: none).
+    gains : sequence of ContrastGain or ndarray (H, W), optional
+        Per view the contrast gain of the camera's response
+        (:class:`~epiray.inspection.radiometry.ContrastGain`), for the appearance's point.
 
     Returns
     -------
@@ -237,8 +241,15 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
             own_masks = _without_neighbours(masks, shape, viewset, group,
                                             groups[:index] + groups[index + 1:])
             fit = appearance_point(viewset, log_images, references, views, position,
-                                   radius, masks=own_masks, robust_px=params.robust_px)
-            if (fit is not None and fit.moved_px <= params.joint_max_move_px
+                                   radius, masks=own_masks, robust_px=params.robust_px,
+                                   gains=gains)
+            # With the camera's response the point also leaves the lean the response gives
+            # a large flaw's image on a steep gradient, which the joint fit kept (4.8 px for
+            # the demo's 7.4 mm rim pore): it must stay within half its image's radius.
+            move_px = params.joint_max_move_px
+            if gains is not None and fit is not None:
+                move_px = max(move_px, fit.disc_radius_px / 2)
+            if (fit is not None and fit.moved_px <= move_px
                     and np.linalg.norm(fit.position - position) <= params.appearance_max_move_mm):
                 position, appearance = fit.position, fit
                 pixels = pixels.copy()

@@ -185,7 +185,12 @@ class InspectionParameters:
         The joint fit is kept only when it moves the point's projections by at most this
         (median over the views, px) from the per-view point: further, it has slid onto
         something else. The same holds for the appearance's point (``appearance_point``)
-        from the point before it.
+        from the point before it, except where the camera's response is known
+        (:mod:`epiray.inspection.radiometry`): the appearance then also takes out the lean
+        the response gives a large flaw's image, which the joint fit kept (4.8 px for the
+        demo's 7.4 mm rim pore), and its point must stay within half the radius of the
+        flaw's image (:attr:`~epiray.inspection.appearance.AppearanceFit.disc_radius_px`)
+        when that is more.
     appearance_point : bool
         Where the views have flaw-free references: last, register every flaw's views on
         its own appearance, the mean of its windows resampled onto the casting's X-Y plane

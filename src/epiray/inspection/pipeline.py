@@ -17,6 +17,7 @@ from .flaws import collect_flaws, flaw_images
 from .matching import match_pairs, pairing_angle, rotation_angles
 from .parameters import InspectionParameters
 from .potential import LOG_UNITS, FrameEvidence, analyse_frame, casting_mask, log_grey
+from .radiometry import CameraResponse, ContrastGain
 from .tracking import Track, score_hypotheses, track_flaws
 from .views import ViewSet
 
@@ -62,6 +63,10 @@ class InspectionResult:
         frames), ``misalignment_px`` (how far they are off the view, measured; NaN where
         it cannot be) and ``tolerance_px`` (how much of it the reference tolerates; see
         :mod:`epiray.inspection.background`).
+    camera_response : CameraResponse or None
+        The camera's response the flaws' points were placed with
+        (:mod:`epiray.inspection.radiometry`), where one was given and the views have
+        references.
     """
 
     frames: list
@@ -78,6 +83,7 @@ class InspectionResult:
     single_view_features: dict = field(repr=False, default_factory=dict)
     detection_predicted: dict = field(repr=False, default_factory=dict)
     references: dict = field(repr=False, default_factory=dict)
+    camera_response: CameraResponse | None = None
 
     def is_predicted(self, frame: int) -> np.ndarray:
         """Whether each of a frame's boxes is predicted, bool (K,) (all False where
@@ -223,7 +229,8 @@ def single_view_boxes(image: np.ndarray, frame: FrameEvidence,
 
 def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose],
                      model: ProjectionModel, volume, params: InspectionParameters | None = None,
-                     *, threads: int | None = None) -> InspectionResult:
+                     *, threads: int | None = None, response: CameraResponse | None = None
+                     ) -> InspectionResult:
     """Find the flaws of a casting in an X-ray sequence.
 
     With references from the part's symmetry (``params.symmetry_order``), the flaws found
@@ -245,6 +252,11 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
     threads : int, optional
         Threads for the per-frame stages (references, potential flaws); default one per
         available core, 1 for none. The result does not depend on it.
+    response : CameraResponse, optional
+        The camera's response (:mod:`epiray.inspection.radiometry`): with references, each
+        flaw's point is placed on the centroid of its missing metal, its images divided by
+        their contrast gain (:func:`~epiray.inspection.appearance.appearance_point`).
+        Without it, on the centroid of its image.
 
     Returns
     -------
@@ -308,8 +320,12 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
                         "flaw mean fewer found and more false")
         params = replace(params, pair_angle_deg=widened)
     views = ViewSet(model, pose_list)
+    # the views' contrast gains, if the camera's response is known: their glare once for both
+    # passes, their references those of each
+    gains = ([ContrastGain(image, response) for image in frame_images]
+             if response is not None and with_reference else None)
     found = _track_and_collect(views, order, images, volume, params, evidence, backgrounds,
-                               logs, masks, timings)
+                               logs, masks, timings, gains=gains)
     first_flaws = found[0]
     if (with_reference and params.clean_references
             and any(flaw.appearance is not None for flaw in first_flaws)):
@@ -331,25 +347,29 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
         backgrounds = cleaned
         found = _track_and_collect(views, order, images, volume, params, evidence,
                                    backgrounds, logs, masks, {},
-                                   np.array([flaw.position_mm for flaw in first_flaws]))
+                                   np.array([flaw.position_mm for flaw in first_flaws]),
+                                   gains=gains)
         timings["without_flaws"] = time.perf_counter() - t0
     flaws, detections, owner, predicted, tracks, hypotheses = found
     return InspectionResult(order, flaws, detections, owner, single, tracks,
                             dict(zip(order, evidence, strict=True)), timings, messages, params,
-                            hypotheses, single_features, predicted, alignment)
+                            hypotheses, single_features, predicted, alignment,
+                            response if gains is not None else None)
 
 
 def _track_and_collect(views: ViewSet, order: Sequence[int], images: Mapping[int, np.ndarray],
                        volume, params: InspectionParameters, evidence: list[FrameEvidence],
                        backgrounds: Sequence[SymmetricBackground | None],
                        logs: Sequence[np.ndarray], masks: Sequence[np.ndarray],
-                       timings: dict[str, float], known_flaws: np.ndarray | None = None
-                       ) -> tuple:
+                       timings: dict[str, float], known_flaws: np.ndarray | None = None,
+                       *, gains: Sequence[ContrastGain] | None = None) -> tuple:
     """The potential flaws matched, tracked and verified, and the flaws collected from the
     accepted tracks (:func:`inspect_sequence`'s stages after the first two; seconds in
     ``timings``): ``(flaws, detections, flaw_of, predicted, tracks, hypotheses)``.
     ``known_flaws`` (K, 3), mm: the points of the flaws found before, for the structure test
-    (:func:`~epiray.inspection.tracking.track_flaws`)."""
+    (:func:`~epiray.inspection.tracking.track_flaws`); ``gains``: the views' contrast gains
+    of the camera's response, for the flaws' points (taken at the references of this
+    pass)."""
     t0 = time.perf_counter()
     pose_list, model = views.poses, views.model
     frame_images = [images[f] for f in order]
@@ -376,9 +396,12 @@ def _track_and_collect(views: ViewSet, order: Sequence[int], images: Mapping[int
     timings["tracking"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    if gains is not None:
+        gains = [None if reference is None else gain.against(reference)
+                 for gain, reference in zip(gains, references, strict=True)]
     collected = collect_flaws(
         model, pose_list, order, images, tracks, evidence, params,
         references if with_reference else None, logs, masks,
-        [None if bg is None else bg.copies for bg in backgrounds])
+        [None if bg is None else bg.copies for bg in backgrounds], gains)
     timings["collect_flaws"] = time.perf_counter() - t0
     return (*collected, tracks, len(hyp))

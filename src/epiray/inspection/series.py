@@ -14,10 +14,11 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry.volume import Box, Cylinder
-from ..io.gdxray import GDXraySeries, load_gdxray
+from ..io.gdxray import RESPONSE_FILE, GDXraySeries, load_gdxray
 from .concurrency import thread_map
 from .parameters import C0001_VOLUME, InspectionParameters, volume_from_dict
 from .pipeline import InspectionResult, inspect_sequence
+from .radiometry import CameraResponse
 
 VOLUME_FILE = "casting_volume.json"
 # When nothing is known about the part: a cylinder on the rotation axis large enough for any
@@ -133,14 +134,47 @@ def part_symmetry(series: GDXraySeries) -> int:
     return order
 
 
-def _read_volume_file(path: Path) -> tuple[Box | Cylinder, dict]:
-    """casting_volume.json: its volume and the whole document, or a ValueError naming it."""
+def camera_response(series: GDXraySeries) -> CameraResponse | None:
+    """The camera's response from the series' ``camera_response.json``, or None without it.
+
+    Parameters
+    ----------
+    series : GDXraySeries
+
+    Returns
+    -------
+    CameraResponse or None
+        ``{"dark_grey", "gamma", "glare", "glare_sigma_px"}``
+        (:class:`~epiray.inspection.radiometry.CameraResponse`); the simulator writes it.
+
+    Raises
+    ------
+    ValueError
+        When the file cannot be read, is not JSON or not a camera response, naming it.
+    """
+    path = Path(series.path) / RESPONSE_FILE
+    if not path.is_file():
+        return None
+    data = _read_json_file(path)
     try:
-        data = json.loads(path.read_text())
+        return CameraResponse.from_dict(data)
+    except ValueError as error:
+        raise ValueError(f"{path}: not a camera response ({error})") from None
+
+
+def _read_json_file(path: Path):
+    """A series' JSON file, or a ValueError naming it."""
+    try:
+        return json.loads(path.read_text())
     except OSError as error:
         raise ValueError(f"{path}: cannot be read ({error.strerror or error})") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as error:
         raise ValueError(f"{path}: not valid JSON ({error})") from None
+
+
+def _read_volume_file(path: Path) -> tuple[Box | Cylinder, dict]:
+    """casting_volume.json: its volume and the whole document, or a ValueError naming it."""
+    data = _read_json_file(path)
     try:
         return volume_from_dict(data), data
     except ValueError as error:
@@ -189,6 +223,7 @@ def inspect_series(series, params: InspectionParameters | None = None, *, volume
     params = params or InspectionParameters()
     if params.symmetry_order == 0 and (order := part_symmetry(series)) > 1:
         params = replace(params, symmetry_order=order)
-    result = inspect_sequence(images, poses, series.model, volume, params, threads=threads)
+    result = inspect_sequence(images, poses, series.model, volume, params, threads=threads,
+                              response=camera_response(series))
     result.messages.extend(f"frame {f} skipped: {r}" for f, r in skipped)
     return result, skipped, source

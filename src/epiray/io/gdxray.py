@@ -22,6 +22,7 @@ from .images import read_image
 MODEL_FILE = "HyperbolicModel.txt"
 POSES_FILE = "ManipulatorPosition.txt"
 TRUTH_FILE = "ground_truth.txt"
+RESPONSE_FILE = "camera_response.json"  # optional: epiray.inspection.radiometry
 FRAME_PATTERN = re.compile(r"^(?P<name>.+)_(?P<frame>\d{4})\.(png|tif|tiff|bmp|jpg)$", re.I)
 
 

@@ -128,6 +128,24 @@ class Detector:
         """Largest grey value of the output type."""
         return 255.0 if self.bits == 8 else 65535.0
 
+    def camera_response(self) -> dict:
+        """What the inspection needs to know of this chain's grey scale
+        (:class:`~epiray.inspection.radiometry.CameraResponse`).
+
+        Returns
+        -------
+        dict
+            ``dark_grey`` (in the output's grey units), ``gamma``, ``glare`` and
+            ``glare_sigma_px``.
+
+        Examples
+        --------
+        >>> Detector(bits=16).camera_response()["dark_grey"]
+        3084.0
+        """
+        return {"dark_grey": self.dark * self.full_scale / 255.0, "gamma": self.gamma,
+                "glare": self.glare, "glare_sigma_px": self.glare_sigma_px}
+
     def focal_sigma_px(self, f_mm: float, object_distance_mm: float, px_per_mm: float) -> float:
         """Gaussian sigma (pixels) of the focal-spot unsharpness for an object distance.
 

@@ -8,6 +8,7 @@ run never leaves a half-written series under the requested name.
 
 from __future__ import annotations
 
+import json
 import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ from ..io.flaws import FLAWS_FILE, write_flaws
 from ..io.gdxray import (
     MODEL_FILE,
     POSES_FILE,
+    RESPONSE_FILE,
     TRUTH_FILE,
     write_ground_truth,
     write_hyperbolic_model,
@@ -171,6 +173,10 @@ def simulate_sequence(out_dir, part: Phantom, poses: Sequence[Pose], *,
                       extra_files: dict[str, str] | None = None) -> SimulatedSeries:
     """Render a part with flaws in a list of poses and write a GDXray-layout series.
 
+    Beside the images, model, poses and truth, ``camera_response.json`` holds the detector's
+    grey scale and glare (:meth:`~epiray.simulation.detector.Detector.camera_response`),
+    which the inspection places flaws with (:mod:`epiray.inspection.radiometry`).
+
     Parameters
     ----------
     out_dir : path
@@ -241,6 +247,7 @@ def simulate_sequence(out_dir, part: Phantom, poses: Sequence[Pose], *,
         write_ground_truth(tmp / TRUTH_FILE, boxes)
         write_flaws(tmp / FLAWS_FILE, [f.to_record(flaw_frames[f.flaw_id], flaw_boxes[f.flaw_id])
                                        for f in flaws])
+        (tmp / RESPONSE_FILE).write_text(json.dumps(detector.camera_response()) + "\n")
         for file_name, text in (extra_files or {}).items():
             (tmp / file_name).write_text(text)
         finish_output(tmp, out)

@@ -254,9 +254,10 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
         available core, 1 for none. The result does not depend on it.
     response : CameraResponse, optional
         The camera's response (:mod:`epiray.inspection.radiometry`): with references, each
-        flaw's point is placed on the centroid of its missing metal, its images divided by
-        their contrast gain (:func:`~epiray.inspection.appearance.appearance_point`).
-        Without it, on the centroid of its image.
+        flaw's views are registered to its missing metal, as their contrast gain times it,
+        and its point is placed on the missing metal's centroid
+        (:func:`~epiray.inspection.appearance.appearance_point`). Without it, on the
+        centroid of its image.
 
     Returns
     -------

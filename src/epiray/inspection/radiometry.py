@@ -7,7 +7,7 @@
 (``G``, a Gaussian of ``glare_sigma_px``), which the void does not modulate. To first order
 the void's contrast is its *gain* times ``50 mu l``, with
 
-    gain = gamma (g - dark) / (1 + g) * (1 - glare G(s) / s)
+    gain = gamma (g - dark) / (1 + g) * (1 - glare G(D) / s)
 
 (``k`` and the open beam's grey cancel). Where the signal is low beside bright regions, as
 in the rim of a wheel next to the open beam between its spokes, glare is a large part of it
@@ -49,7 +49,7 @@ class CameraResponse:
     glare : float
         Fraction of the light spread as veiling glare, in [0, 1).
     glare_sigma_px : float
-        Spread of the glare, px (> 0 where ``glare`` > 0).
+        Spread of the glare (the Gaussian's sigma), px (> 0).
 
     Examples
     --------
@@ -125,7 +125,7 @@ class ContrastGain:
     It reads like an image: ``gain.shape`` is the view's ``(H, W)``, and ``gain[r0:r1,
     c0:c1]`` the gain over that rectangle, float32. The glare is spread from the whole
     frame, once, on first use; the rest is computed per rectangle: a flaw's windows cost
-    little, where a whole frame's gain takes about 20 ms.
+    little, where a whole frame's gain takes 20-30 ms.
 
     Parameters
     ----------

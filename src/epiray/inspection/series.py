@@ -186,6 +186,9 @@ def inspect_series(series, params: InspectionParameters | None = None, *, volume
                    ) -> tuple[InspectionResult, list, str]:
     """Inspect a series folder (or loaded series).
 
+    The series' ``camera_response.json``, where there is one (:func:`camera_response`),
+    places the flaws on their missing metal (:mod:`epiray.inspection.radiometry`).
+
     Parameters
     ----------
     series : GDXraySeries or path
@@ -207,13 +210,16 @@ def inspect_series(series, params: InspectionParameters | None = None, *, volume
     Raises
     ------
     ValueError
-        When fewer than two frames can be inspected, or a frame has no pose.
+        When fewer than two frames can be inspected, or a frame has no pose; when
+        casting_volume.json or camera_response.json is bad (:func:`series_volume`,
+        :func:`camera_response`), naming it.
     """
     if not isinstance(series, GDXraySeries):
         series = load_gdxray(series)
     source = "given"
     if volume is None:
         volume, source = series_volume(series)
+    response = camera_response(series)  # a bad file is named before any frame is read
     images, skipped = read_frames(series, frames, threads=threads)
     if len(images) < 2:
         reasons = "; ".join(r for _, r in skipped[:3])
@@ -224,6 +230,6 @@ def inspect_series(series, params: InspectionParameters | None = None, *, volume
     if params.symmetry_order == 0 and (order := part_symmetry(series)) > 1:
         params = replace(params, symmetry_order=order)
     result = inspect_sequence(images, poses, series.model, volume, params, threads=threads,
-                              response=camera_response(series))
+                              response=response)
     result.messages.extend(f"frame {f} skipped: {r}" for f, r in skipped)
     return result, skipped, source

@@ -374,3 +374,18 @@ def test_positions_figure_measures_truth_and_flaws_from_the_same_axis():
     truth, = [line for line in side.lines if line.get_marker() == "o"]
     assert flaw.get_xdata()[0] == truth.get_xdata()[0] == np.hypot(30.0, 30.0)
 
+
+
+def test_a_camera_response_without_references_is_not_used_and_recorded_as_none(
+        series_dir, tmp_path, capsys):
+    """The response places flaws on their missing metal against flaw-free references; with
+    no symmetry declared there are none, and results.json says it was not used."""
+    folder = tmp_path / "T0001"
+    shutil.copytree(series_dir, folder)
+    (folder / RESPONSE).write_text(
+        json.dumps({"dark_grey": 12, "gamma": 0.5, "glare": 0.04, "glare_sigma_px": 60}))
+    out = tmp_path / "results.json"
+    code, stdout, stderr = run_cli(["inspect", folder, "-o", out], capsys)
+    assert code == 0, stderr
+    assert "camera's response" not in stdout
+    assert read_results(out)["parameters"]["camera_response"] is None

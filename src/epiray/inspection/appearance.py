@@ -250,8 +250,10 @@ def _template(st: _Stack, pixels: np.ndarray, grid: tuple[np.ndarray, np.ndarray
     gx, gy = grid
     u, v = np.nan_to_num(pixels, nan=-1e6).transpose(2, 0, 1)  # no image: outside
     rows, cols = v - st.corner[:, 1, None], u - st.corner[:, 0, None]
-    y, known, ref_x, ref_y = _sample([st.y, st.known, st.ref_x, st.ref_y], rows, cols,
-                                     [np.nan, 0.0, 0.0, 0.0])
+    stacks, fills = [st.y, st.known, st.ref_x, st.ref_y], [np.nan, 0.0, 0.0, 0.0]
+    if st.gain is not None:  # sampled with the others: the weights are found once
+        stacks, fills = stacks + [st.gain], fills + [0.0]
+    y, known, ref_x, ref_y, *gain = _sample(stacks, rows, cols, fills)
     known = (known > 0.999) & np.isfinite(y)
     y = np.nan_to_num(y)
     columns = [np.ones_like(u), np.broadcast_to(gx, u.shape), np.broadcast_to(gy, u.shape),
@@ -267,8 +269,7 @@ def _template(st: _Stack, pixels: np.ndarray, grid: tuple[np.ndarray, np.ndarray
     # flaw's image can lie.
     usable = (((known & ~outer).sum(axis=1) >= MIN_COVERED * (~outer).sum())
               & (ring.sum(axis=1) >= MIN_RING_COVERED * outer.sum()))
-    gain = None if st.gain is None else _sample([st.gain], rows, cols, [0.0])[0]
-    return patches, usable, gain
+    return patches, usable, gain[0] if gain else None
 
 
 def _register(st: _Stack, x: np.ndarray, j2: np.ndarray, offsets: np.ndarray,
@@ -375,28 +376,27 @@ def _extent_px(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray
     return float(below[0]) if below.size else float(outer)
 
 
-def _missing_metal(patches: np.ndarray, gain: np.ndarray, seen: np.ndarray) -> np.ndarray:
-    """The void's ``50 mu l`` at each grid point (S,): the least-squares fit of the views'
-    patches (V, S) as their contrast ``gain`` (V, S) times it, over the views ``seen`` there
-    (V, S); 0 where none has a gain."""
-    weight = np.where(seen, gain, 0.0)
-    power = (weight * weight).sum(axis=0)
-    fitted = (weight * np.where(seen, patches, 0.0)).sum(axis=0)
+def _metal_fit(power: np.ndarray, fitted: np.ndarray) -> np.ndarray:
+    """``fitted / power`` where ``power`` > 0, else 0 (the least-squares missing metal from
+    its normal equations' two sides)."""
     return np.where(power > 0, fitted / np.where(power > 0, power, 1.0), 0.0)
 
 
-def _missing_metal_without_each(patches: np.ndarray, gain: np.ndarray, seen: np.ndarray
-                                 ) -> np.ndarray:
-    """:func:`_missing_metal` of the views other than each (V, S): with the view's own where
-    no other view has a gain."""
+def _missing_metal(patches: np.ndarray, gain: np.ndarray, seen: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The void's ``50 mu l`` at each grid point: the least-squares fit of the views'
+    patches (V, S) as their contrast ``gain`` (V, S) times it, over the views ``seen`` there
+    (V, S); 0 where none has a gain. Returns the fit over all the views (S,), and over the
+    views other than each (V, S), with the view's own where no other has a gain."""
     weight = np.where(seen, gain, 0.0)
     power = weight * weight
     fitted = weight * np.where(seen, patches, 0.0)
-    power_others = power.sum(axis=0)[None] - power
-    fitted_others = fitted.sum(axis=0)[None] - fitted
-    own = np.where(power > 0, fitted / np.where(power > 0, power, 1.0), 0.0)
-    return np.where(power_others > 1e-12 * power.sum(axis=0)[None],
-                    fitted_others / np.where(power_others > 0, power_others, 1.0), own)
+    power_all, fitted_all = power.sum(axis=0), fitted.sum(axis=0)
+    power_others = power_all[None] - power
+    others = np.where(power_others > 1e-12 * power_all[None],
+                      _metal_fit(power_others, fitted_all[None] - fitted),
+                      _metal_fit(power, fitted))
+    return _metal_fit(power_all, fitted_all), others
 
 
 def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
@@ -447,7 +447,7 @@ def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
         loo = np.where(others > 0, (total[None] - np.where(seen, patches, 0.0))
                        / np.maximum(others, 1), template[None])
         if gain is not None:  # of the others' missing metal, which the view's gain images
-            loo = _missing_metal_without_each(patches, gain, seen)
+            metal, loo = _missing_metal(patches, gain, seen)
         side = 2 * n + 1
         offsets = views.back_project_to_plane(picked, _window_pixels(st), float(point[2]))
         offsets -= point[:2]
@@ -462,7 +462,7 @@ def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
         mass = np.clip(template, 0.0, None) * disc
         if gain is not None:
             # the centroid of the void's missing metal, not of its image through the camera
-            metal = np.clip(_missing_metal(patches, gain, seen), 0.0, None) * disc
+            metal = np.clip(metal, 0.0, None) * disc
             mass = metal if metal.sum() > 0 else mass
         offset = np.array([(mass * gx).sum(), (mass * gy).sum()]) / mass.sum()
         point[:2] += offset

@@ -202,8 +202,10 @@ def _references_line(result) -> str:
 
 def _response_line(response) -> str:
     """One line on the camera's response the flaws were placed with."""
+    from ..io.gdxray import RESPONSE_FILE
+
     return (f"flaws placed on their missing metal through the camera's response "
-            f"(camera_response.json): dark {response.dark_grey:g}, gamma {response.gamma:g}, "
+            f"({RESPONSE_FILE}): dark {response.dark_grey:g}, gamma {response.gamma:g}, "
             f"glare {100 * response.glare:g} % over {response.glare_sigma_px:g} px")
 
 

@@ -326,6 +326,21 @@ def test_a_bad_series_json_file_is_named_with_its_problem(series_dir, tmp_path, 
     assert not out.exists()
 
 
+def test_the_series_files_are_checked_before_any_frame_is_read(series_dir, tmp_path, capsys,
+                                                               monkeypatch):
+    folder = tmp_path / "T0001"
+    shutil.copytree(series_dir, folder)
+    (folder / VOLUME).write_text(
+        '{"symmetry_order": 2.5, "cylinder": {"radius": 5, "z_min": 0, "z_max": 1}}')
+
+    def no_frames(*args, **kwargs):
+        raise AssertionError("a frame was read before the series' files were checked")
+
+    monkeypatch.setattr("epiray.inspection.series.read_frames", no_frames)
+    code, _, stderr = run_cli(["inspect", folder, "-o", tmp_path / "r.json"], capsys)
+    assert code == 2 and "symmetry_order must be a whole number" in " ".join(stderr.split())
+
+
 def test_threads_option(series_dir, tmp_path, capsys):
     one, two = tmp_path / "one.json", tmp_path / "two.json"
     for out, n in ((one, "1"), (two, "2")):

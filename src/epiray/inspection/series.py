@@ -219,16 +219,17 @@ def inspect_series(series, params: InspectionParameters | None = None, *, volume
     source = "given"
     if volume is None:
         volume, source = series_volume(series)
-    response = camera_response(series)  # a bad file is named before any frame is read
+    # the series' own files first: a bad one is named before any frame is read
+    response = camera_response(series)
+    params = params or InspectionParameters()
+    if params.symmetry_order == 0 and (order := part_symmetry(series)) > 1:
+        params = replace(params, symmetry_order=order)
     images, skipped = read_frames(series, frames, threads=threads)
     if len(images) < 2:
         reasons = "; ".join(r for _, r in skipped[:3])
         raise ValueError(f"{series.path}: fewer than two readable frames of one size "
                          f"({len(images)} left){': ' + reasons if reasons else ''}")
     poses = {f: series.pose(f) for f in images}
-    params = params or InspectionParameters()
-    if params.symmetry_order == 0 and (order := part_symmetry(series)) > 1:
-        params = replace(params, symmetry_order=order)
     result = inspect_sequence(images, poses, series.model, volume, params, threads=threads,
                               response=response)
     result.messages.extend(f"frame {f} skipped: {r}" for f, r in skipped)

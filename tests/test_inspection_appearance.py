@@ -8,9 +8,11 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 
 from epiray import HyperbolicModel
-from epiray.inspection.appearance import _extent_px, appearance_point
+from epiray.inspection.appearance import _drift, _extent_px, appearance_point
 from epiray.inspection.flaws import _Group, _subtract_ghosts, _without_neighbours
 from epiray.inspection.multiview_fit import fit_blob_point
+from epiray.inspection.potential import LOG_UNITS
+from epiray.inspection.radiometry import CameraResponse, ContrastGain
 from epiray.inspection.structures import symmetric_copies
 from epiray.inspection.views import ViewSet
 from inspection_synth import synthetic_poses
@@ -343,3 +345,58 @@ def test_a_gain_of_one_everywhere_changes_nothing_but_the_rounding():
     same = appearance_point(views, images, references, ids, START, 12.0, gains=ones)
     assert np.abs(same.position - plain.position).max() < 1e-6
     assert same.views.tolist() == plain.views.tolist()
+
+
+def _blurred_light_scene(views: ViewSet, falloff_per_mm: float):
+    """A 4 mm ball whose beams' direct light ``D`` falls along casting X by
+    ``falloff_per_mm`` (its log's slope), rendered ray by ray, noise-free, through a linear
+    camera without glare: the system's blur (1.5 px) acts on the light, ``B (D exp(mu l))``,
+    before the log. The log images, the exact references ``B D`` and the views' gains."""
+    yy, xx = np.mgrid[:572, :768].astype(np.float64)
+    pixels = np.column_stack([xx.ravel(), yy.ravel()])
+    response = CameraResponse(dark_grey=0.0, gamma=1.0)
+    images, references, gains = [], [], []
+    for k, pose in enumerate(views.poses):
+        source, beams = views.model.backproject(pixels, pose)
+        along = beams @ (TRUTH - source)
+        off = np.linalg.norm(source + along[:, None] * beams - TRUTH, axis=1)
+        chord = 4.0 * np.sqrt(np.clip(1.0 - off ** 2 / 4.0, 0.0, None))  # mm
+        plane = views.back_project_to_plane(np.array([k]), pixels[None], TRUTH[2])[0]
+        light = 200.0 * np.exp(np.clip(-falloff_per_mm * (plane[:, 0] - TRUTH[0]), -4, 4))
+        voided = light * np.exp(0.1 * chord)  # mu = 0.1 / mm
+        images.append(LOG_UNITS * np.log1p(gaussian_filter(voided.reshape(xx.shape), 1.5)))
+        references.append(LOG_UNITS * np.log1p(gaussian_filter(light.reshape(xx.shape), 1.5)))
+        gains.append(ContrastGain(np.zeros(xx.shape, np.uint8), response, references[-1]))
+    return images, references, gains
+
+
+def test_the_blur_s_lean_towards_the_dark_side_is_taken_out():
+    """Blurred after the light a void modulates, a void's image is ``B (D m) / B D``: to
+    first order the blurred metal moved by ``blur^2 grad ln D`` towards the darker side
+    (here +X). Given the system's blur, the point is read where its metal lies. Measured:
+    0.09 mm along X and 0.05 mm in depth without (0.3 px of lean), 0.002 mm with."""
+    views = _views()
+    ids = np.arange(len(views))
+    images, references, gains = _blurred_light_scene(views, 0.6)  # 15 % per px
+    leaning = appearance_point(views, images, references, ids, START, 12.0, gains=gains)
+    taken_out = appearance_point(views, images, references, ids, START, 12.0, gains=gains,
+                                 blur_px=1.5)
+    assert leaning.position[0] - TRUTH[0] > 0.07
+    assert np.abs(taken_out.position - TRUTH).max() < 0.01
+    flat = _blurred_light_scene(views, 0.0)  # no slope, no lean: the blur changes nothing
+    assert np.abs(appearance_point(views, *flat[:2], ids, START, 12.0, gains=flat[2],
+                                   blur_px=1.5).position - TRUTH).max() < 0.01
+
+
+def test_the_blur_s_lean_is_blur_squared_times_the_slope_of_ln_d_and_bounded():
+    rows, cols = np.mgrid[:31, :31].astype(np.float64)
+    lean = _drift(0.1 * cols - 0.05 * rows, 1.5)  # ln D rising along x, falling along y
+    np.testing.assert_allclose(lean[7:-7, 7:-7], np.broadcast_to([0.225, -0.1125], (17, 17, 2)),
+                               atol=1e-9)
+    # where D is almost all glare ln D is mostly noise, and unknown beyond: bounded by half
+    # the blur, none where nothing is known
+    noisy = np.random.default_rng(0).normal(0.0, 3.0, (31, 31))
+    noisy[:, 20:] = np.nan
+    lean = _drift(noisy, 1.5)
+    assert np.hypot(*lean.transpose(2, 0, 1)).max() <= 0.75 + 1e-12
+    assert (lean[:, 23:] == 0).all()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from epiray.inspection.potential import log_grey
-from epiray.inspection.radiometry import CameraResponse, contrast_gain
+from epiray.inspection.radiometry import CameraResponse, ContrastGain, contrast_gain
 from epiray.simulation.detector import Detector, detect
 
 EPSILON = 0.02  # a void's mu l: small, where the gain is its first-order contrast
@@ -54,6 +54,24 @@ def test_the_gain_is_the_detector_chain_s_own_contrast_of_a_small_void(glare):
         assert measured[-1] < 0.5 * measured[0]
         without = contrast_gain(image, CameraResponse(detector.dark * 257.0, detector.gamma))
         assert without[150, 100] > 1.5 * measured[-1]
+
+
+@pytest.mark.parametrize("glare", [0.0, 0.04])
+def test_the_direct_light_s_log_has_the_slope_of_the_transmission_s(glare):
+    """Glare and the dark level taken out, the grey values give back the light a void
+    modulates: its log slope is the transmission's, steep (-0.14 per px) or flat, also deep
+    in the rim where glare is most of the signal."""
+    detector = Detector(bits=16, intensifier_sigma_px=0.0, fov_radius_px=None, glare=glare)
+    transmission = _transmission()
+    image = detect(transmission, detector, noise=False)
+    gain = ContrastGain(image, CameraResponse.from_dict(detector.camera_response()))
+    measured = np.gradient(gain.log_direct((slice(None), slice(90, 110)))[:, 10])
+    true = np.gradient(np.log(transmission[:, 100]))
+    rows = [20, 55, 60, 70, 90, 150]
+    np.testing.assert_allclose(measured[rows], true[rows], rtol=0.02, atol=2e-4)
+    dark = np.zeros((4, 4), np.uint8)  # no signal above the dark level: no direct light
+    assert np.isnan(ContrastGain(dark, CameraResponse(12.0, 0.5)).log_direct(
+        (slice(None), slice(None)))).all()
 
 
 def test_the_gain_is_taken_at_the_reference_s_grey_where_it_is_known():

@@ -34,6 +34,13 @@ times it; a view's window is modelled as its gain times that), and the point is 
 the missing metal's centroid. The template kept (:attr:`AppearanceFit.template`, which
 renders the flaw's image into a view) is the mean image still.
 
+Given also the system's blur, each view is read where its metal's image lies: the blur acts
+on the direct light ``D`` the void modulates, before the camera, so a void's image is
+``B (D m) / B D`` and not ``B m``. Where ``D`` falls steeply across it, as on the rim beside
+the open beam (15 % per px), its brighter side's contrast is spread onto its darker one:
+to first order the blurred metal moves by ``blur^2 grad ln D`` towards the dark side (0.3 px
+at 1.5 px of blur), which :func:`_template` and :func:`_register` take out.
+
 Three rounds, each on the windows around the point as it then is. The template must cover
 the flaw's whole image, or the background fitted on its ring takes the flaw's edge for
 background: a flaw's boxes (whose radius the detections' features measure within 12 px) are
@@ -50,6 +57,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import gaussian_filter
 
 from ..geometry.pose import rotation_z
 from .multiview_fit import MIN_COVERED, MIN_VIEWS, _residual, _solve
@@ -145,7 +153,8 @@ class _Stack:
     the reference's gradients ``ref_x``, ``ref_y``, where it is known ``known``; each
     window's corner pixel ``corner`` (V, 2) and where its views stand among those asked
     for, ``picked`` (V,); with the camera's response, the contrast ``gain`` (V, L, L) of
-    :func:`~epiray.inspection.radiometry.contrast_gain`."""
+    :func:`~epiray.inspection.radiometry.contrast_gain`; with the system's blur, each
+    pixel's ``drift`` (V, L, L, 2) px: where the metal its image shows lies."""
 
     y: np.ndarray
     ref_x: np.ndarray
@@ -154,6 +163,7 @@ class _Stack:
     corner: np.ndarray
     picked: np.ndarray
     gain: np.ndarray | None = None
+    drift: np.ndarray | None = None
 
 
 def _window(image: np.ndarray, gx: int, gy: int, half: int, fill: float) -> np.ndarray:
@@ -168,14 +178,46 @@ def _window(image: np.ndarray, gx: int, gy: int, half: int, fill: float) -> np.n
     return out
 
 
+class _LogDirect:
+    """A view's :meth:`~epiray.inspection.radiometry.ContrastGain.log_direct`, read like an
+    image (for :func:`_window`)."""
+
+    def __init__(self, gain):
+        self.gain, self.shape = gain, gain.shape
+
+    def __getitem__(self, index) -> np.ndarray:
+        return self.gain.log_direct(index)
+
+
+def _drift(log_direct: np.ndarray, blur_px: float) -> np.ndarray:
+    """The blur's lean towards the dark side (see :func:`_template`), ``blur_px^2 grad ln
+    D`` (L, L, 2) px (x, y), from a window of ``ln D`` (L, L; NaN where there is no direct
+    light). ``ln D`` is smoothed at the blur's own scale first (NaN left out), the scale the
+    first order averages it over: where the direct light is almost all glare, its log is
+    mostly the reference's noise. The lean is at most half the blur, beyond which the first
+    order does not hold."""
+    known = np.isfinite(log_direct)
+    weight = gaussian_filter(known.astype(np.float64), blur_px, mode="constant")
+    smooth = gaussian_filter(np.where(known, log_direct, 0.0), blur_px, mode="constant")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        smooth = np.where(weight > 0.5, smooth / weight, np.nan)
+    dy, dx = np.gradient(smooth)
+    lean = np.nan_to_num(np.stack([dx, dy], axis=2)) * blur_px ** 2
+    length = np.hypot(lean[..., 0], lean[..., 1])
+    return lean * np.minimum(1.0, 0.5 * blur_px / np.maximum(length, 1e-12))[..., None]
+
+
 def _stack(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray | None],
            masks: Sequence[np.ndarray] | None, view_ids: np.ndarray, projected: np.ndarray,
-           half: int, gains: Sequence[np.ndarray | None] | None = None) -> _Stack | None:
+           half: int, gains: Sequence[np.ndarray | None] | None = None,
+           blur_px: float = 0.0) -> _Stack | None:
     """The windows of side ``2 half + 1`` around the point's projections ``projected``
     (V, 2) in the views ``view_ids``, in those that have a reference (and, with ``masks``, the
     casting) anywhere in theirs (what a view must know is :func:`_template`'s to judge);
-    with ``gains`` (per view, (H, W)), their windows too."""
-    ys, refs, known, corners, kept, gain = [], [], [], [], [], []
+    with ``gains`` (per view, (H, W)), their windows too, and with ``blur_px`` > 0 and gains
+    that know their direct light (:class:`~epiray.inspection.radiometry.ContrastGain`), each
+    pixel's drift ``blur_px^2 grad ln D`` (V, L, L, 2), px (x, y)."""
+    ys, refs, known, corners, kept, gain, drift = [], [], [], [], [], [], []
     for position, (k, x) in enumerate(zip(view_ids, projected, strict=True)):
         if references[k] is None:
             continue
@@ -196,12 +238,18 @@ def _stack(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray | N
         if gains is not None:
             gain.append(np.ones_like(ref) if gains[k] is None
                         else _window(gains[k], gx, gy, half, 0.0))
+            if blur_px > 0 and hasattr(gains[k], "log_direct"):
+                drift.append(_drift(_window(_LogDirect(gains[k]), gx, gy, half, np.nan),
+                                    blur_px))
+            else:
+                drift.append(np.zeros(ref.shape + (2,)))
     if len(kept) < MIN_VIEWS:
         return None
     ref_y, ref_x = np.gradient(np.stack(refs), axis=(1, 2))
     return _Stack(np.stack(ys), ref_x, ref_y, np.stack(known),
                   np.array(corners, dtype=np.float64), np.array(kept, dtype=int),
-                  np.stack(gain) if gains is not None else None)
+                  np.stack(gain) if gains is not None else None,
+                  np.stack(drift) if any(d.any() for d in drift) else None)
 
 
 def _window_pixels(st: _Stack) -> np.ndarray:
@@ -250,6 +298,13 @@ def _template(st: _Stack, pixels: np.ndarray, grid: tuple[np.ndarray, np.ndarray
     gx, gy = grid
     u, v = np.nan_to_num(pixels, nan=-1e6).transpose(2, 0, 1)  # no image: outside
     rows, cols = v - st.corner[:, 1, None], u - st.corner[:, 0, None]
+    if st.drift is not None:
+        # The system's blur acts on the direct light D before the camera: a void's image
+        # is the blur of D times its chord, over the blur of D, which to first order is the
+        # blurred chord moved by blur^2 grad ln D towards the dark side. Each grid point is
+        # read where its metal's image lies.
+        du, dv = _sample([st.drift[..., 0], st.drift[..., 1]], rows, cols, [0.0, 0.0])
+        rows, cols = rows - dv, cols - du
     stacks, fills = [st.y, st.known, st.ref_x, st.ref_y], [np.nan, 0.0, 0.0, 0.0]
     if st.gain is not None:  # sampled with the others: the weights are found once
         stacks, fills = stacks + [st.gain], fills + [0.0]
@@ -296,6 +351,9 @@ def _register(st: _Stack, x: np.ndarray, j2: np.ndarray, offsets: np.ndarray,
     data = st.y.reshape(u.shape) * weight
     gain = None if st.gain is None else st.gain.reshape(u.shape)
     inverse_j = np.linalg.inv(j2)
+    if st.drift is not None:  # each pixel shows the metal its blur's lean brings to it
+        offsets = offsets + np.einsum("vij,vnj->vni", inverse_j,
+                                      st.drift.reshape(count, -1, 2))
     shift = np.zeros((count, 2))
     amplitude = np.zeros(count)
     for _ in range(ITERATIONS):
@@ -402,7 +460,8 @@ def _missing_metal(patches: np.ndarray, gain: np.ndarray, seen: np.ndarray
 def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
             references: Sequence[np.ndarray | None], masks: Sequence[np.ndarray] | None,
             view_ids: np.ndarray, start: np.ndarray, radius_px: float, rounds: int,
-            robust_px: float, gains: Sequence[np.ndarray | None] | None = None
+            robust_px: float, gains: Sequence[np.ndarray | None] | None = None,
+            blur_px: float = 0.0
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float] | None:
     """:func:`appearance_point`'s rounds with the template's radius ``radius_px``: the point
     (3,) mm, the views registered (V,), their centres (V, 2) px, and the last round's
@@ -417,7 +476,7 @@ def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
         scale = float(np.median(np.sqrt(np.abs(np.linalg.det(j2)))))
         stretch = float(np.max(np.linalg.svd(j2, compute_uv=False))) / scale
         half = int(np.ceil(radius_px * stretch)) + 2
-        st = _stack(log_images, references, masks, view_ids, x, half, gains)
+        st = _stack(log_images, references, masks, view_ids, x, half, gains, blur_px)
         if st is None:
             return None
         x, j2 = x[st.picked], j2[st.picked]  # the views with a window
@@ -475,7 +534,8 @@ def appearance_point(views: ViewSet, log_images: Sequence[np.ndarray],
                      references: Sequence[np.ndarray | None], view_ids, start,
                      radius_px: float, *, masks: Sequence[np.ndarray] | None = None,
                      rounds: int = 3, robust_px: float = 1.0,
-                     gains: Sequence[np.ndarray | None] | None = None) -> AppearanceFit | None:
+                     gains: Sequence[np.ndarray | None] | None = None,
+                     blur_px: float = 0.0) -> AppearanceFit | None:
     """A flaw's 3-D point from its views registered on its own appearance.
 
     Parameters
@@ -514,6 +574,11 @@ def appearance_point(views: ViewSet, log_images: Sequence[np.ndarray],
         missing metal's centroid instead of the mean image's. Where glare and the dark
         level compress the contrast on the dark side of a steep thickness gradient, the
         image's centroid leans towards the bright side.
+    blur_px : float
+        The imaging system's blur as a Gaussian sigma, px. With ``gains`` given as
+        :class:`~epiray.inspection.radiometry.ContrastGain`, whose direct light's slope it
+        reads, each view is read where its metal's image lies, ``blur_px^2 grad ln D``
+        away (see the module notes); 0, or gains as arrays: not.
 
     Returns
     -------
@@ -538,10 +603,10 @@ def appearance_point(views: ViewSet, log_images: Sequence[np.ndarray],
     fit = None
     if extent > RING * radius_px:  # the flaw reaches into the ring its background is fitted on
         fit = _rounds(views, log_images, references, masks, view_ids, start, extent / RING,
-                      rounds, robust_px, gains)
+                      rounds, robust_px, gains, blur_px)
     if fit is None:  # or its larger window is not covered in enough views
         fit = _rounds(views, log_images, references, masks, view_ids, start, radius_px,
-                      rounds, robust_px, gains)
+                      rounds, robust_px, gains, blur_px)
     if fit is None:
         return None
     point, registered, pixels, template, centre, spacing = fit

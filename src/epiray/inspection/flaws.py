@@ -242,7 +242,7 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
                                             groups[:index] + groups[index + 1:])
             fit = appearance_point(viewset, log_images, references, views, position,
                                    radius, masks=own_masks, robust_px=params.robust_px,
-                                   gains=gains)
+                                   gains=gains, blur_px=params.system_blur_px)
             # With the camera's response the point also leaves the lean the response gives
             # a large flaw's image on a steep gradient, which the joint fit kept (4.8 px for
             # the demo's 7.4 mm rim pore): it must stay within half its image's radius.

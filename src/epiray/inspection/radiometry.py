@@ -119,6 +119,12 @@ class CameraResponse:
         return asdict(self)
 
 
+class _Shared:
+    """A value computed once and shared by the objects that hold this."""
+
+    value: np.ndarray | None = None
+
+
 class ContrastGain:
     """A view's contrast gain (:func:`contrast_gain`), computed where it is asked for.
 
@@ -153,7 +159,7 @@ class ContrastGain:
         # log_grey's grey scale: 16-bit images are scaled to 8-bit first
         self.scale = (1.0 if self.image.dtype == np.uint8
                       else 255.0 / max(float(self.image.max()), 1.0))
-        self._glare: list[np.ndarray] = []  # the glare field, once computed
+        self._glare = _Shared()  # the glare field, once computed
 
     def against(self, reference: np.ndarray | None) -> ContrastGain:
         """The same view's gain taken at another reference, sharing its glare field.
@@ -168,7 +174,7 @@ class ContrastGain:
         ContrastGain
         """
         other = ContrastGain(self.image, self.response, reference)
-        other._glare = self._glare  # the same list: computed once for both
+        other._glare = self._glare  # the same holder: computed once for both
         return other
 
     @property
@@ -178,14 +184,8 @@ class ContrastGain:
 
     def __getitem__(self, index) -> np.ndarray:
         """The gain over ``index``, a pair of slices (rows, columns), float32."""
-        response, scale = self.response, np.float32(self.scale)
-        grey = self.image[index].astype(np.float32) * scale
-        if self.reference is not None:
-            reference = self.reference[index]
-            known = np.isfinite(reference)
-            grey = np.where(known, np.expm1(np.where(known, reference, 0.0) / LOG_UNITS),
-                            grey).astype(np.float32)
-        above = np.maximum(grey - np.float32(response.dark_grey) * scale, 0.0)
+        grey, above = self._grey(index)
+        response = self.response
         gain = np.float32(response.gamma) * above / (1.0 + grey)
         if response.glare > 0:
             glare = self._glare_field()[index]
@@ -195,10 +195,50 @@ class ContrastGain:
             gain = gain * np.clip(share, 0.0, 1.0)
         return gain.astype(np.float32)
 
+    def log_direct(self, index) -> np.ndarray:
+        """The log of the direct light ``D`` over a rectangle of the view: the signal less
+        its glare, at the grey value the gain is taken at.
+
+        Its gradient is how steeply the light a void modulates changes across the void's
+        image: the system's blur, acting on that light before the camera, spreads the
+        void's contrast from its brighter side onto its darker one
+        (:mod:`epiray.inspection.appearance`).
+
+        Parameters
+        ----------
+        index : tuple of slice
+            Rows, columns.
+
+        Returns
+        -------
+        ndarray, float32, the rectangle's shape
+            ``ln D`` up to a constant (its gradient per px is what counts); NaN where no
+            direct light is left above the dark level and the glare.
+        """
+        _, above = self._grey(index)
+        direct = above ** np.float32(1.0 / self.response.gamma)
+        if self.response.glare > 0:
+            direct = direct - self._glare_field()[index]
+        with np.errstate(divide="ignore"):
+            return np.where(direct > 0, np.log(np.maximum(direct, 1e-30)),
+                            np.nan).astype(np.float32)
+
+    def _grey(self, index) -> tuple[np.ndarray, np.ndarray]:
+        """The grey value the gain is taken at over ``index``, on ``log_grey``'s 8-bit
+        scale, and its excess over the dark level (float32 each)."""
+        grey = self.image[index].astype(np.float32) * np.float32(self.scale)
+        if self.reference is not None:
+            reference = self.reference[index]
+            known = np.isfinite(reference)
+            grey = np.where(known, np.expm1(np.where(known, reference, 0.0) / LOG_UNITS),
+                            grey).astype(np.float32)
+        dark = np.float32(self.response.dark_grey) * np.float32(self.scale)
+        return grey, np.maximum(grey - dark, 0.0)
+
     def _glare_field(self) -> np.ndarray:
         """The glare ``glare G(D)`` at every pixel, in units of ``(g - dark) ** (1 /
         gamma)`` (the signal's, up to a factor), (H, W) float32."""
-        if not self._glare:
+        if self._glare.value is None:
             response = self.response
             frame = self.image.astype(np.float32) * np.float32(self.scale)
             dark = np.float32(response.dark_grey * self.scale)
@@ -217,9 +257,9 @@ class ContrastGain:
                 np.float32(1.0 - response.glare)
             spread = cv2.GaussianBlur(direct, (0, 0), sigmaX=sigma, sigmaY=sigma,
                                       borderType=cv2.BORDER_REFLECT)
-            self._glare.append(np.float32(response.glare) * cv2.resize(
-                spread, (width, height), interpolation=cv2.INTER_LINEAR))
-        return self._glare[0]
+            self._glare.value = np.float32(response.glare) * cv2.resize(
+                spread, (width, height), interpolation=cv2.INTER_LINEAR)
+        return self._glare.value
 
 
 def contrast_gain(image: np.ndarray, response: CameraResponse,

@@ -321,6 +321,12 @@ def test_completeness_counts_only_views_where_the_flaw_lies_wholly_in_the_mask()
     # At the mask's edge the flaw is half cut off: that view is not one it must be seen in.
     assert completeness(Views(), frames, track, margin_px=6.0) == pytest.approx(1.0)
     assert completeness(Views(), frames, track, margin_px=2.0) == pytest.approx(0.8)
+    # Nor does a detection there count: seen at the edge but missed in view 2, the track is
+    # seen in three of the four views it must be seen in.
+    edge = Track(np.zeros(3), np.array([0, 1, 3, 4]), np.zeros((4, 2)), np.full(4, 3.0),
+                 np.zeros(4), 20.0)
+    assert completeness(Views(), frames, edge, margin_px=6.0) == pytest.approx(0.75)
+    assert completeness(Views(), frames, edge) == pytest.approx(0.8)
 
 
 def test_structures_repeating_with_the_part_are_rejected():

@@ -337,8 +337,12 @@ def completeness(views: ViewSet, frames: Sequence[FrameEvidence], track: Track,
     """
     span = np.arange(int(track.views.min()), int(track.views.max()) + 1)
     x = views.project(track.position[None], span)[:, 0]
-    visible = int(inside_mask(frames, span, x, margin_px).sum())
-    return float(min(len(track.views) / max(visible, 1), 1.0))
+    visible = inside_mask(frames, span, x, margin_px)
+    if not visible.any():  # every view cuts the flaw off: none it must be seen in
+        return 1.0
+    # A detection where the flaw is cut off counts as little as a miss there would.
+    detected = np.isin(span, track.views)
+    return float((detected & visible).sum() / visible.sum())
 
 
 def inside_mask(frames: Sequence[FrameEvidence], view_indices: np.ndarray, pixels: np.ndarray,

@@ -287,6 +287,14 @@ def test_frames_option_and_bad_volume(series_dir, tmp_path, capsys):
     code, _, stderr = run_cli(["inspect", series_dir, "-o", out, "--volume", "box:1,2"],
                               capsys)
     assert code != 0 and "box" in stderr
+    bad = tmp_path / "volume.json"
+    bad.write_text("{not json")
+    code, _, stderr = run_cli(["inspect", series_dir, "-o", tmp_path / "v.json", "--volume",
+                               str(bad)], capsys)
+    message = " ".join(stderr.split())
+    assert code == 2 and "Traceback" not in stderr
+    assert f"{bad}: not a JSON casting volume (not valid JSON" in message
+    assert not (tmp_path / "v.json").exists()
 
 
 @pytest.mark.parametrize("name, text, problem", [(VOLUME, text, problem) for text, problem in [

@@ -104,6 +104,7 @@ def test_simulated_series_carries_its_casting_volume_and_symmetry(wheel_series):
     assert source.endswith(VOLUME_FILE) and part_symmetry(series) == 5
     volume, _ = series_volume(series)
     assert volume.radius == Wheel().flange_radius
+    assert result.volume == volume  # what the tracks were checked against, for the report
     assert result.parameters.symmetry_order == 5
     # and its camera's response, which places the flaws on their missing metal
     assert result.camera_response == CameraResponse.from_dict(Detector().camera_response())

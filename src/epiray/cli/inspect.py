@@ -90,10 +90,9 @@ def parse_volume(text: str | None):
     """
     if not text:
         return None
-    import json
-
     from ..geometry.volume import Box, Cylinder
     from ..inspection.parameters import volume_from_dict
+    from ..io.json_file import read_json
 
     kind, _, values = text.partition(":")
     try:
@@ -109,8 +108,8 @@ def parse_volume(text: str | None):
             return Cylinder(v[0], v[1], v[2], tuple(v[3:5]) if len(v) == 5 else (0.0, 0.0))
         path = Path(text)
         if path.is_file():
-            return volume_from_dict(json.loads(path.read_text()))
-    except (ValueError, TypeError, KeyError) as error:
+            return volume_from_dict(read_json(path, "casting volume"))
+    except (ValueError, TypeError, KeyError, OSError) as error:
         raise typer.BadParameter(f"--volume {text!r}: {error}") from None
     raise typer.BadParameter(f"--volume {text!r}: expected box:..., cylinder:... or a JSON file")
 

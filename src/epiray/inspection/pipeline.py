@@ -10,6 +10,7 @@ import numpy as np
 
 from ..geometry.model import ProjectionModel
 from ..geometry.pose import Pose
+from ..geometry.volume import Box, Cylinder
 from .background import SymmetricBackground, symmetric_backgrounds, without_flaws
 from .concurrency import thread_map
 from .features import boxes_around, region_features
@@ -67,6 +68,8 @@ class InspectionResult:
         The camera's response the flaws' points were placed with
         (:mod:`epiray.inspection.radiometry`), where one was given and the views have
         references.
+    volume : Box or Cylinder or None
+        The casting volume (mm, casting coordinates) the tracks' points were checked against.
     """
 
     frames: list
@@ -84,6 +87,7 @@ class InspectionResult:
     detection_predicted: dict = field(repr=False, default_factory=dict)
     references: dict = field(repr=False, default_factory=dict)
     camera_response: CameraResponse | None = None
+    volume: Box | Cylinder | None = None
 
     def is_predicted(self, frame: int) -> np.ndarray:
         """Whether each of a frame's boxes is predicted, bool (K,) (all False where
@@ -355,7 +359,7 @@ def inspect_sequence(images: Mapping[int, np.ndarray], poses: Mapping[int, Pose]
     return InspectionResult(order, flaws, detections, owner, single, tracks,
                             dict(zip(order, evidence, strict=True)), timings, messages, params,
                             hypotheses, single_features, predicted, alignment,
-                            response if gains is not None else None)
+                            response if gains is not None else None, volume)
 
 
 def _track_and_collect(views: ViewSet, order: Sequence[int], images: Mapping[int, np.ndarray],

@@ -7,7 +7,6 @@ when fewer than two frames remain.
 
 from __future__ import annotations
 
-import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -15,6 +14,7 @@ import numpy as np
 
 from ..geometry.volume import Box, Cylinder
 from ..io.gdxray import RESPONSE_FILE, GDXraySeries, load_gdxray
+from ..io.json_file import read_json
 from .concurrency import thread_map
 from .parameters import C0001_VOLUME, InspectionParameters, volume_from_dict
 from .pipeline import InspectionResult, inspect_sequence
@@ -48,11 +48,18 @@ def series_volume(series: GDXraySeries) -> tuple[Box | Cylinder, str]:
     Raises
     ------
     ValueError
-        When casting_volume.json cannot be read or is not a casting volume, naming the file.
+        When casting_volume.json is not a casting volume or its ``symmetry_order`` is not a
+        whole number >= 0, naming the file.
+    OSError
+        When it cannot be read, naming it.
     """
-    path = Path(series.path) / VOLUME_FILE
-    if path.is_file():
-        return _read_volume_file(path)[0], str(path)
+    return _series_volume(series, _part_file(series))
+
+
+def _series_volume(series: GDXraySeries, part: tuple | None) -> tuple[Box | Cylinder, str]:
+    """:func:`series_volume` from the part's file already read (:func:`_part_file`)."""
+    if part is not None:
+        return part[0], part[2]
     if series.name.upper() == "C0001":
         return C0001_VOLUME, "documented C0001 wheel volume"
     return GENERIC_VOLUME, "generic cylinder (no casting_volume.json)"
@@ -118,20 +125,15 @@ def part_symmetry(series: GDXraySeries) -> int:
     ------
     ValueError
         When the file is not a casting volume or the entry is not a whole number >= 0.
+    OSError
+        When it cannot be read, naming it.
 
     Examples
     --------
     >>> # {"cylinder": {...}, "symmetry_order": 5} for a 5-spoke wheel
     """
-    path = Path(series.path) / VOLUME_FILE
-    if not path.is_file():
-        return 0
-    order = _read_volume_file(path)[1].get("symmetry_order", 0)
-    # JSON's true is an int to Python, and 5.0 or "5" say more than the file should.
-    if isinstance(order, bool) or not isinstance(order, int) or order < 0:
-        raise ValueError(f"{path}: symmetry_order must be a whole number >= 0 (0 or 1: no "
-                         f"symmetry), got {order!r}")
-    return order
+    part = _part_file(series)
+    return 0 if part is None else part[1]
 
 
 def camera_response(series: GDXraySeries) -> CameraResponse | None:
@@ -150,35 +152,38 @@ def camera_response(series: GDXraySeries) -> CameraResponse | None:
     Raises
     ------
     ValueError
-        When the file cannot be read, is not JSON or not a camera response, naming it.
+        When the file is not JSON or not a camera response, naming it.
+    OSError
+        When it cannot be read, naming it.
     """
     path = Path(series.path) / RESPONSE_FILE
     if not path.is_file():
         return None
-    data = _read_json_file(path)
+    data = read_json(path, "camera response")
     try:
         return CameraResponse.from_dict(data)
     except ValueError as error:
         raise ValueError(f"{path}: not a camera response ({error})") from None
 
 
-def _read_json_file(path: Path):
-    """A series' JSON file, or a ValueError naming it."""
+def _part_file(series: GDXraySeries) -> tuple[Box | Cylinder, int, str] | None:
+    """casting_volume.json: its volume, its ``symmetry_order`` (0 without the entry) and its
+    path; None without the file. Raises a ValueError (OSError) naming the file when it is
+    not a casting volume (cannot be read)."""
+    path = Path(series.path) / VOLUME_FILE
+    if not path.is_file():
+        return None
+    data = read_json(path, "casting volume")
     try:
-        return json.loads(path.read_text())
-    except OSError as error:
-        raise ValueError(f"{path}: cannot be read ({error.strerror or error})") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise ValueError(f"{path}: not valid JSON ({error})") from None
-
-
-def _read_volume_file(path: Path) -> tuple[Box | Cylinder, dict]:
-    """casting_volume.json: its volume and the whole document, or a ValueError naming it."""
-    data = _read_json_file(path)
-    try:
-        return volume_from_dict(data), data
+        volume = volume_from_dict(data)
     except ValueError as error:
         raise ValueError(f"{path}: not a casting volume ({error})") from None
+    order = data.get("symmetry_order", 0)
+    # JSON's true is an int to Python, and 5.0 or "5" say more than the file should.
+    if isinstance(order, bool) or not isinstance(order, int) or order < 0:
+        raise ValueError(f"{path}: symmetry_order must be a whole number >= 0 (0 or 1: no "
+                         f"symmetry), got {order!r}")
+    return volume, order, str(path)
 
 
 def inspect_series(series, params: InspectionParameters | None = None, *, volume=None,
@@ -213,17 +218,20 @@ def inspect_series(series, params: InspectionParameters | None = None, *, volume
         When fewer than two frames can be inspected, or a frame has no pose; when
         casting_volume.json or camera_response.json is bad (:func:`series_volume`,
         :func:`camera_response`), naming it.
+    OSError
+        When one of those cannot be read, naming it.
     """
     if not isinstance(series, GDXraySeries):
         series = load_gdxray(series)
+    # the series' own files first: a bad one is named before any frame is read
+    part = _part_file(series)
     source = "given"
     if volume is None:
-        volume, source = series_volume(series)
-    # the series' own files first: a bad one is named before any frame is read
+        volume, source = _series_volume(series, part)
     response = camera_response(series)
     params = params or InspectionParameters()
-    if params.symmetry_order == 0 and (order := part_symmetry(series)) > 1:
-        params = replace(params, symmetry_order=order)
+    if params.symmetry_order == 0 and part is not None and part[1] > 1:
+        params = replace(params, symmetry_order=part[1])
     images, skipped = read_frames(series, frames, threads=threads)
     if len(images) < 2:
         reasons = "; ".join(r for _, r in skipped[:3])

@@ -23,7 +23,7 @@ def read_json(path, what: str = "JSON file"):
     Raises
     ------
     OSError
-        When the file does not exist.
+        When the file does not exist or cannot be read.
     ValueError
         When it is not valid JSON (or not text).
 
@@ -40,5 +40,7 @@ def read_json(path, what: str = "JSON file"):
         raise OSError(f"{path}: no such {what}")
     try:
         return json.loads(path.read_text())
+    except OSError as error:
+        raise OSError(f"{path}: this {what} cannot be read ({error.strerror or error})") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as error:
         raise ValueError(f"{path}: not a JSON {what} (not valid JSON: {error})") from None

@@ -345,7 +345,8 @@ def write_inspection_report(path, series, result, *, volume=None) -> None:
     series : GDXraySeries
     result : InspectionResult
     volume : Box or Cylinder, optional
-        Default: the series' volume (:func:`epiray.inspection.series.series_volume`).
+        Default: the one the result was checked against (``result.volume``), else the
+        series' (:func:`epiray.inspection.series.series_volume`).
 
     Where the series has ground truth (``ground_truth.txt``), the report shows the
     evaluation against it; where it has ``flaws.json``, the true 3-D positions too.
@@ -355,6 +356,8 @@ def write_inspection_report(path, series, result, *, volume=None) -> None:
     from ..io.flaws import FLAWS_FILE, read_flaws
     from ..io.results import results_to_dict
 
+    if volume is None:
+        volume = result.volume
     if volume is None:
         volume, _ = series_volume(series)
     evaluation = truth_positions = None

@@ -210,7 +210,8 @@ def _flaw_rows(name, result, truth_positions, distance, is_correct, kinds=None, 
     A true flaw's record: ``truth`` (its index in flaws.json), ``kind``, ``largest_mm``,
     ``diameter_mm``, ``views`` (frames its truth lists), ``found`` (an accepted flaw within
     ``FLAW_DISTANCE_MM``), ``error_mm`` (the nearest accepted flaw's distance, null when
-    there is none) and that flaw's ``frames`` (how many; null when none is within). A false
+    there is none), that flaw's ``frames`` (how many; null when none is within) and its
+    measured ``size_mm`` (null when none is within or it has no size). A false
     flaw's: ``false``, ``position_mm``, ``frames`` and ``score``."""
     truth = np.asarray(truth_positions, dtype=np.float64).reshape(-1, 3)
     count = len(truth)
@@ -232,7 +233,8 @@ def _flaw_rows(name, result, truth_positions, distance, is_correct, kinds=None, 
                      "views": int(truth_views[t]),
                      "found": found,
                      "error_mm": number(error),
-                     "frames": len(result.flaws[nearest].frames) if found else None})
+                     "frames": len(result.flaws[nearest].frames) if found else None,
+                     "size_mm": number(result.flaws[nearest].size_mm) if found else None})
     for flaw, correct in zip(result.flaws, is_correct, strict=True):
         if not correct:
             rows.append({"series": name, "false": True,

@@ -101,3 +101,31 @@ def test_no_size_without_a_flaw_free_reference(rendered_pores):
     size, spread = flaw_diameter(views, images, None, np.arange(3), pixels,
                                  flaws[0].position_mm, 2.0, 1.5)
     assert np.isnan(size) and np.isnan(spread)
+
+
+def test_a_large_rim_pore_is_sized_on_its_direct_light_where_the_camera_is_known():
+    """On the rim beside the open beam glare is much of the signal: in the log grey values
+    it flattens a large void's dome (a 5 mm pore measured 4.72 mm, a 7.4 mm one not at
+    all); in the log of the direct light the void adds exactly its chord."""
+    from epiray.inspection.radiometry import CameraResponse, ContrastGain
+    from epiray.simulation.flaws import Void
+
+    model, wheel, detector = HyperbolicModel.c0001(), Wheel(), Detector()
+    poses = [rotation_poses(36)[k] for k in (9, 13, 17)]
+    views = ViewSet(model, poses)
+    centre = np.array([-143.19, -60.87, 55.61])  # on the rim, next to the open beam
+    pixels = views.project(centre[None])[:, 0]
+    references = [log_grey(render(model, wheel, p, detector=detector, noise=False))
+                  for p in poses]
+    response = CameraResponse.from_dict(detector.camera_response())
+    for diameter in (7.4, 5.0):
+        phantom = FlawedPhantom(wheel, [Void(centre, [diameter] * 3)])
+        images = [render(model, phantom, p, detector=detector, noise=False) for p in poses]
+        gains = [ContrastGain(image, response).against(reference)
+                 for image, reference in zip(images, references, strict=True)]
+        args = (views, images, references, np.arange(3), pixels, centre, 2.0,
+                detector.intensifier_sigma_px)
+        grey, _ = flaw_diameter(*args)
+        direct, spread = flaw_diameter(*args, gains=gains)
+        assert direct == pytest.approx(diameter, rel=0.02) and spread < 0.02 * diameter
+        assert not abs(grey - diameter) <= abs(direct - diameter)  # NaN: not measured

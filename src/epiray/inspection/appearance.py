@@ -61,6 +61,7 @@ from scipy.ndimage import gaussian_filter
 
 from ..geometry.pose import rotation_z
 from .multiview_fit import MIN_COVERED, MIN_VIEWS, _residual, _solve
+from .radiometry import LogDirect
 from .views import ViewSet
 
 GRID_PX = 0.5  # template spacing, px of the views: finer than the pixels it is sampled from
@@ -178,17 +179,6 @@ def _window(image: np.ndarray, gx: int, gy: int, half: int, fill: float) -> np.n
     return out
 
 
-class _LogDirect:
-    """A view's :meth:`~epiray.inspection.radiometry.ContrastGain.log_direct`, read like an
-    image (for :func:`_window`)."""
-
-    def __init__(self, gain):
-        self.gain, self.shape = gain, gain.shape
-
-    def __getitem__(self, index) -> np.ndarray:
-        return self.gain.log_direct(index)
-
-
 def _drift(log_direct: np.ndarray, blur_px: float) -> np.ndarray:
     """The blur's lean towards the dark side (see :func:`_template`), ``blur_px^2 grad ln
     D`` (L, L, 2) px (x, y), from a window of ``ln D`` (L, L; NaN where there is no direct
@@ -239,7 +229,7 @@ def _stack(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray | N
             gain.append(np.ones_like(ref) if gains[k] is None
                         else _window(gains[k], gx, gy, half, 0.0))
             if blur_px > 0 and hasattr(gains[k], "log_direct"):
-                drift.append(_drift(_window(_LogDirect(gains[k]), gx, gy, half, np.nan),
+                drift.append(_drift(_window(LogDirect(gains[k]), gx, gy, half, np.nan),
                                     blur_px))
             else:
                 drift.append(np.zeros(ref.shape + (2,)))

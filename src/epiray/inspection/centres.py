@@ -166,7 +166,8 @@ def fit_blob_centres(images: Sequence[np.ndarray], pixels, sigma: float = 2.0,
                      radius: int = FIT_RADIUS_PX, iterations: int = 12,
                      fit_sigma: bool = False,
                      references: Sequence[np.ndarray | None] | None = None,
-                     with_sigma: bool = False, min_cover: float = 1.0
+                     with_sigma: bool = False, min_cover: float = 1.0,
+                     logged: bool = False
                      ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """:func:`fit_blob_centre` of K blobs at once (one Gauss-Newton over all of them).
 
@@ -187,6 +188,10 @@ def fit_blob_centres(images: Sequence[np.ndarray], pixels, sigma: float = 2.0,
         With ``references``: the fraction of a blob's window its reference must cover
         (finite there) for the blob to be fitted; under 1, the pixels it does not cover, and
         those beside them, are left out of the fit.
+    logged : bool
+        The images are log values already (fitted as they are), not grey values (fitted in
+        their ``log1p``); with ``references``, their pixels that are not finite are left out
+        as those the references do not cover are (without, they must be finite).
 
     Returns
     -------
@@ -214,11 +219,14 @@ def fit_blob_centres(images: Sequence[np.ndarray], pixels, sigma: float = 2.0,
         window = window_slices(image.shape, gx, gy, radius)
         if window is None:
             continue
+        values = np.asarray(image[window], dtype=np.float64)
         if references is not None:
             if references[i] is None:
                 continue
             ref = np.asarray(references[i][window], dtype=np.float64)
             covered = np.isfinite(ref)
+            if logged:
+                covered &= np.isfinite(values)
             if not covered.all():
                 # The reference's gradient is not known beside what it does not cover.
                 covered = cv2.erode(covered.astype(np.uint8), np.ones((3, 3), np.uint8),
@@ -227,7 +235,9 @@ def fit_blob_centres(images: Sequence[np.ndarray], pixels, sigma: float = 2.0,
                     continue
             refs.append(np.where(covered, ref, 0.0))
             masks.append(covered.ravel())
-        windows.append(np.log1p(image[window].astype(np.float64)).ravel())
+        if logged:
+            values = np.where(np.isfinite(values), values, 0.0)  # left out with the reference
+        windows.append((values if logged else np.log1p(values)).ravel())
         items.append(i)
     sigmas = np.full(len(pixels), np.nan)
     if not items:

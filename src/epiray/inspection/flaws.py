@@ -205,7 +205,8 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
         :attr:`~epiray.inspection.background.SymmetricBackground.copies` (None: none).
     gains : sequence of ContrastGain or ndarray (H, W), optional
         Per view the contrast gain of the camera's response
-        (:class:`~epiray.inspection.radiometry.ContrastGain`), for the appearance's point.
+        (:class:`~epiray.inspection.radiometry.ContrastGain`), for the appearance's point
+        and the flaw's size.
 
     Returns
     -------
@@ -281,7 +282,7 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
                                      for t in members])), float(np.median(group.radii)) / 1.18)
         flaw.size_mm, flaw.size_spread_mm = flaw_diameter(
             viewset, raw, references, views, pixels, position, start,
-            params.system_blur_px)
+            params.system_blur_px, gains=gains)
         if params.fill_gaps:
             _predict_gaps(viewset, evidence, order, views, flaw, params.completeness_margin_px)
         flaws.append(flaw)

@@ -262,6 +262,36 @@ class ContrastGain:
         return self._glare.value
 
 
+class LogDirect:
+    """A view's :meth:`ContrastGain.log_direct`, read like an image: ``light.shape`` is the
+    view's ``(H, W)`` and ``light[r0:r1, c0:c1]`` its ``ln D`` there (float32; NaN where no
+    direct light is left).
+
+    Parameters
+    ----------
+    gain : ContrastGain
+    reference_only : bool
+        NaN also where the gain's reference is unknown (where ``log_direct`` falls back to
+        the image's own grey value): the reference's direct light, and nothing else.
+
+    Examples
+    --------
+    >>> light = LogDirect(ContrastGain(np.full((8, 8), 101, np.uint8), CameraResponse()))
+    >>> light.shape, light[2:4, 3:6].shape
+    ((8, 8), (2, 3))
+    """
+
+    def __init__(self, gain: ContrastGain, reference_only: bool = False):
+        self.gain, self.reference_only, self.shape = gain, reference_only, gain.shape
+
+    def __getitem__(self, index) -> np.ndarray:
+        light = self.gain.log_direct(index)
+        if self.reference_only and self.gain.reference is not None:
+            light = np.where(np.isfinite(self.gain.reference[index]), light,
+                             np.float32(np.nan))
+        return light
+
+
 def contrast_gain(image: np.ndarray, response: CameraResponse,
                   reference: np.ndarray | None = None) -> np.ndarray:
     """A void's log-grey contrast per unit of ``50 mu l``, at every pixel of a view.

@@ -23,11 +23,12 @@ import cv2
 import numpy as np
 
 from .centres import fit_blob_centres
+from .radiometry import LogDirect
 from .views import ViewSet
 
 # Half-sides of the windows a width is fitted in (a few sizes, so that the views of a flaw
 # are fitted together), px; beyond _BINNED_FROM on 2 x 2 averages.
-_WINDOWS_PX, _BINNED_FROM = (7, 10, 14, 20, 30), 12
+_WINDOWS_PX, _BINNED_FROM = (7, 10, 14, 20, 30, 40), 12
 # A flaw's size is the median over at most this many of its views, at least this many.
 MAX_SIZE_VIEWS, MIN_SIZE_VIEWS = 9, 3
 # The fraction of a window a view's reference must cover for a width to be fitted there.
@@ -45,7 +46,8 @@ def _window(sigma: np.ndarray) -> np.ndarray:
 
 
 def fit_widths(images: Sequence[np.ndarray], pixels: np.ndarray, start_sigma: np.ndarray,
-               references: Sequence[np.ndarray | None] | None = None) -> np.ndarray:
+               references: Sequence[np.ndarray | None] | None = None,
+               logged: bool = False) -> np.ndarray:
     """Width of the blob at each pixel: a Gaussian of free width fitted in a window of three
     widths.
 
@@ -66,6 +68,9 @@ def fit_widths(images: Sequence[np.ndarray], pixels: np.ndarray, start_sigma: np
         a blob without one, or whose window it covers less than ``MIN_REFERENCE_COVER`` of,
         gets no width. None: every blob is fitted on a plane (a flat background, as the
         rendered domes').
+    logged : bool
+        The images are log values already (fitted as they are; ``images`` and
+        ``references`` may be any objects sliced like an image, with a ``shape``).
 
     Returns
     -------
@@ -80,10 +85,10 @@ def fit_widths(images: Sequence[np.ndarray], pixels: np.ndarray, start_sigma: np
         if todo.size == 0:
             break
         used[todo] = factor * start[todo]
-        width[todo] = _fit_once(images, pixels, used, references, todo)
+        width[todo] = _fit_once(images, pixels, used, references, todo, logged)
     again = np.nonzero(np.isfinite(width) & (_window(width) != _window(used)))[0]
     if again.size:
-        width[again] = _fit_once(images, pixels, width, references, again)
+        width[again] = _fit_once(images, pixels, width, references, again, logged)
     return width
 
 
@@ -101,7 +106,7 @@ def _binned(image: np.ndarray, pixel: np.ndarray, radius: int):
     return binned, (np.asarray(pixel) - [gx - half, gy - half] + 0.5) / 2.0 - 0.5
 
 
-def _fit_once(images, pixels, sigma, references, rows) -> np.ndarray:
+def _fit_once(images, pixels, sigma, references, rows, logged: bool = False) -> np.ndarray:
     """Fitted widths of the blobs ``rows`` from ``sigma``, in windows of three ``sigma``,
     one batched fit per window size; (len(rows),). Windows wider than ``2 * _BINNED_FROM``
     px are fitted on 2 x 2 averages, four times cheaper."""
@@ -135,7 +140,7 @@ def _fit_once(images, pixels, sigma, references, rows) -> np.ndarray:
             [blob_images[j] for j in group], blob_pixels[group],
             float(np.median(sigma[rows[sel[group]]])) / scale, fit_radius, fit_sigma=True,
             references=None if references is None else [blob_refs[j] for j in group],
-            with_sigma=True, min_cover=MIN_REFERENCE_COVER)
+            with_sigma=True, min_cover=MIN_REFERENCE_COVER, logged=logged)
         out[sel[group]] = scale * width
     return out
 
@@ -240,7 +245,7 @@ def magnification(views: ViewSet, point: np.ndarray, view_indices: np.ndarray) -
 def flaw_diameter(views: ViewSet, images: Sequence[np.ndarray],
                   references: Sequence[np.ndarray | None] | None, view_indices: np.ndarray,
                   pixels: np.ndarray, point: np.ndarray, start_sigma: float,
-                  blur_px: float) -> tuple[float, float]:
+                  blur_px: float, gains: Sequence | None = None) -> tuple[float, float]:
     """A flaw's equivalent diameter, from the width of its image in each of its views.
 
     Parameters
@@ -263,6 +268,13 @@ def flaw_diameter(views: ViewSet, images: Sequence[np.ndarray],
         A first guess of its image's width, px.
     blur_px : float
         The imaging system's unsharpness (Gaussian sigma), px.
+    gains : sequence of ContrastGain or None, optional
+        Per view the camera's response
+        (:class:`~epiray.inspection.radiometry.ContrastGain`): the widths are then fitted
+        on the log of the direct light the void modulates, in the image and in the
+        reference (:class:`~epiray.inspection.radiometry.LogDirect`), in which the void
+        adds exactly ``mu`` times its chord: not on the log grey values, in which glare
+        flattens a large void's dome.
 
     Returns
     -------
@@ -286,9 +298,15 @@ def flaw_diameter(views: ViewSet, images: Sequence[np.ndarray],
     pick = np.unique(np.rint(np.linspace(0, len(view_indices) - 1,
                                          min(len(view_indices), MAX_SIZE_VIEWS))).astype(int))
     view_indices, pixels = view_indices[pick], pixels[pick]
-    widths = fit_widths([images[k] for k in view_indices], pixels,
-                        np.full(len(view_indices), float(start_sigma)),
-                        [references[k] for k in view_indices])
+    fitted_images = [images[k] for k in view_indices]
+    fitted_references = [references[k] for k in view_indices]
+    logged = gains is not None and all(hasattr(gains[k], "log_direct") for k in view_indices)
+    if logged:
+        fitted_images = [LogDirect(gains[k].against(None)) for k in view_indices]
+        fitted_references = [LogDirect(gains[k].against(references[k]), reference_only=True)
+                             for k in view_indices]
+    widths = fit_widths(fitted_images, pixels, np.full(len(view_indices), float(start_sigma)),
+                        fitted_references, logged=logged)
     diameters = 2.0 * dome_radius(widths, blur_px) / magnification(views, point, view_indices)
     diameters = diameters[np.isfinite(diameters)]
     if diameters.size < MIN_SIZE_VIEWS:

@@ -61,7 +61,7 @@ from scipy.ndimage import gaussian_filter
 
 from ..geometry.pose import rotation_z
 from .multiview_fit import MIN_COVERED, MIN_VIEWS, _residual, _solve
-from .radiometry import LogDirect
+from .radiometry import ContrastGain, LogDirect
 from .views import ViewSet
 
 GRID_PX = 0.5  # template spacing, px of the views: finer than the pixels it is sampled from
@@ -228,7 +228,7 @@ def _stack(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray | N
         if gains is not None:
             gain.append(np.ones_like(ref) if gains[k] is None
                         else _window(gains[k], gx, gy, half, 0.0))
-            if blur_px > 0 and hasattr(gains[k], "log_direct"):
+            if blur_px > 0 and isinstance(gains[k], ContrastGain):
                 drift.append(_drift(_window(LogDirect(gains[k]), gx, gy, half, np.nan),
                                     blur_px))
             else:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -25,6 +26,14 @@ VOLUME_FILE = "casting_volume.json"
 # casting the manipulator of C0001's geometry can hold (the inside test then only rejects
 # points far off the part).
 GENERIC_VOLUME = Cylinder(radius=300.0, z_min=-200.0, z_max=200.0)
+
+
+class _PartFile(NamedTuple):
+    """What a series' casting_volume.json says of its part."""
+
+    volume: Box | Cylinder
+    symmetry_order: int  # 0 without the entry
+    path: str
 
 
 def series_volume(series: GDXraySeries) -> tuple[Box | Cylinder, str]:
@@ -56,10 +65,11 @@ def series_volume(series: GDXraySeries) -> tuple[Box | Cylinder, str]:
     return _series_volume(series, _part_file(series))
 
 
-def _series_volume(series: GDXraySeries, part: tuple | None) -> tuple[Box | Cylinder, str]:
+def _series_volume(series: GDXraySeries, part: _PartFile | None
+                   ) -> tuple[Box | Cylinder, str]:
     """:func:`series_volume` from the part's file already read (:func:`_part_file`)."""
     if part is not None:
-        return part[0], part[2]
+        return part.volume, part.path
     if series.name.upper() == "C0001":
         return C0001_VOLUME, "documented C0001 wheel volume"
     return GENERIC_VOLUME, "generic cylinder (no casting_volume.json)"
@@ -133,7 +143,7 @@ def part_symmetry(series: GDXraySeries) -> int:
     >>> # {"cylinder": {...}, "symmetry_order": 5} for a 5-spoke wheel
     """
     part = _part_file(series)
-    return 0 if part is None else part[1]
+    return 0 if part is None else part.symmetry_order
 
 
 def camera_response(series: GDXraySeries) -> CameraResponse | None:
@@ -166,10 +176,9 @@ def camera_response(series: GDXraySeries) -> CameraResponse | None:
         raise ValueError(f"{path}: not a camera response ({error})") from None
 
 
-def _part_file(series: GDXraySeries) -> tuple[Box | Cylinder, int, str] | None:
-    """casting_volume.json: its volume, its ``symmetry_order`` (0 without the entry) and its
-    path; None without the file. Raises a ValueError (OSError) naming the file when it is
-    not a casting volume (cannot be read)."""
+def _part_file(series: GDXraySeries) -> _PartFile | None:
+    """casting_volume.json read and checked, or None without the file. Raises a ValueError
+    (OSError) naming the file when it is not a casting volume (cannot be read)."""
     path = Path(series.path) / VOLUME_FILE
     if not path.is_file():
         return None
@@ -183,7 +192,7 @@ def _part_file(series: GDXraySeries) -> tuple[Box | Cylinder, int, str] | None:
     if isinstance(order, bool) or not isinstance(order, int) or order < 0:
         raise ValueError(f"{path}: symmetry_order must be a whole number >= 0 (0 or 1: no "
                          f"symmetry), got {order!r}")
-    return volume, order, str(path)
+    return _PartFile(volume, order, str(path))
 
 
 def inspect_series(series, params: InspectionParameters | None = None, *, volume=None,
@@ -230,8 +239,8 @@ def inspect_series(series, params: InspectionParameters | None = None, *, volume
         volume, source = _series_volume(series, part)
     response = camera_response(series)
     params = params or InspectionParameters()
-    if params.symmetry_order == 0 and part is not None and part[1] > 1:
-        params = replace(params, symmetry_order=part[1])
+    if params.symmetry_order == 0 and part is not None and part.symmetry_order > 1:
+        params = replace(params, symmetry_order=part.symmetry_order)
     images, skipped = read_frames(series, frames, threads=threads)
     if len(images) < 2:
         reasons = "; ".join(r for _, r in skipped[:3])

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from .centres import fit_blob_centres
-from .radiometry import LogDirect
+from .radiometry import ContrastGain, LogDirect
 from .views import ViewSet
 
 # Half-sides of the windows a width is fitted in (a few sizes, so that the views of a flaw
@@ -300,7 +300,7 @@ def flaw_diameter(views: ViewSet, images: Sequence[np.ndarray],
     view_indices, pixels = view_indices[pick], pixels[pick]
     fitted_images = [images[k] for k in view_indices]
     fitted_references = [references[k] for k in view_indices]
-    logged = gains is not None and all(hasattr(gains[k], "log_direct") for k in view_indices)
+    logged = gains is not None and all(isinstance(gains[k], ContrastGain) for k in view_indices)
     if logged:
         fitted_images = [LogDirect(gains[k].against(None)) for k in view_indices]
         fitted_references = [LogDirect(gains[k].against(references[k]), reference_only=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from epiray import HyperbolicModel
+from epiray import CubicModel, HyperbolicModel
 from epiray.geometry.triangulation import triangulate
 from epiray.geometry.volume import Box
 from epiray.inspection import C0001_VOLUME, evaluate_boxes, inspect_sequence
@@ -19,7 +19,7 @@ from epiray.inspection.tracking import (
     completeness,
     view_weights,
 )
-from epiray.inspection.verification import _final_point, _reject_ghosts, _weak_track_test
+from epiray.inspection.verification import _final_points, _reject_ghosts, _weak_track_test
 from epiray.inspection.views import ViewSet
 from inspection_synth import TRUE_POINTS, synthetic_poses, synthetic_sequence
 
@@ -186,6 +186,51 @@ def _final_track(views, pixels):
     return Track(np.zeros(3), np.arange(n), pixels, np.full(n, 3.0), np.zeros(n), 20.0, True)
 
 
+@pytest.mark.parametrize("kind", ["hyperbolic", "cubic", "linear"])
+def test_viewset_jacobian_in_closed_form_matches_central_differences(kind):
+    hyperbolic = HyperbolicModel.c0001()
+    model = {"hyperbolic": hyperbolic,
+             "cubic": CubicModel.fit_to_model(hyperbolic, (572, 768)),
+             "linear": hyperbolic.linearized(image_size=(572, 768))}[kind]
+    views = ViewSet(model, synthetic_poses(6))
+    step = 1e-4  # mm
+    for point in TRUE_POINTS:
+        pixels, jac = views.project_with_jacobian(point, np.arange(6))
+        probes = views.project(point + np.concatenate([step * np.eye(3), -step * np.eye(3)]))
+        numeric = ((probes[:, :3] - probes[:, 3:]) / (2 * step)).transpose(0, 2, 1)
+        assert np.allclose(pixels, views.project(point[None])[:, 0], rtol=0, atol=1e-9)
+        assert np.allclose(jac, numeric.reshape(-1, 3), rtol=1e-6, atol=1e-6)
+
+
+def test_robust_refinement_of_many_points_is_each_one_refined_alone():
+    # One batched Gauss-Newton over tracks of different lengths, one with a view that has
+    # no centre, gives each point exactly what a call of its own gives it, and each is a
+    # stationary point of its Cauchy loss (converged, not stopped after a number of rounds).
+    model = HyperbolicModel.c0001()
+    views = ViewSet(model, synthetic_poses(12))
+    rng = np.random.default_rng(3)
+    exact = views.project(TRUE_POINTS)
+    seen = [np.arange(12), np.arange(2, 9), np.array([0, 3, 5, 7, 9, 11])]
+    centres = [exact[v, t] + rng.normal(0.0, 0.4, (len(v), 2)) for t, v in enumerate(seen)]
+    centres[0][[1, 6]] += [[5.0, -4.0], [-3.0, 6.0]]  # two views pulled off
+    centres[1][3] = np.nan  # a view without a centre
+    starts = TRUE_POINTS[:3] + rng.normal(0.0, 2.0, (3, 3))
+    points, residuals = views.robust_refine_many(seen, centres, starts, scale_px=1.0)
+    for t, v in enumerate(seen):
+        point, r = views.robust_refine(v, centres[t], starts[t], scale_px=1.0)
+        assert np.array_equal(point, points[t]) and np.array_equal(r, residuals[t], equal_nan=True)
+        x, jac = views.project_with_jacobian(point, v)
+        ok = np.isfinite(x - centres[t]).all(axis=1)
+        weight = np.repeat(1.0 / (1.0 + r ** 2), 2)[np.repeat(ok, 2)]
+        gradient = (jac[np.repeat(ok, 2)] * weight[:, None]).T @ (x - centres[t])[ok].ravel()
+        assert np.abs(gradient).max() < 1e-5  # px^2 per mm
+        assert np.isnan(residuals[1][3]) if t == 1 else np.isfinite(r).all()
+    # the two pulled views overruled, as plain least squares does not
+    plain, _ = views.refine(seen[0], centres[0], starts[0])
+    error = np.linalg.norm(points[0] - TRUE_POINTS[0])
+    assert error < 1.0 and error < 0.5 * np.linalg.norm(plain - TRUE_POINTS[0])
+
+
 def test_final_centres_one_failed_view_is_dropped_a_scatter_is_rejected():
     model = HyperbolicModel.c0001()
     poses = synthetic_poses(12)
@@ -196,27 +241,29 @@ def test_final_centres_one_failed_view_is_dropped_a_scatter_is_rejected():
     exact = views.project(truth[None])[:, 0]
     pulled = exact + rng.normal(0.0, 0.3, exact.shape)
     pulled[4] += [9.0, -6.0]  # one view's centre fit pulled away by a neighbour
-    # Against flaw-free references: the failed view is dropped, the point is unharmed.
-    track = _final_track(views, pulled)
-    _final_point(views, track, params, with_references=True)
+    scattered = exact + rng.normal(0.0, 4.0, exact.shape)  # a seam followed along its length
+    less_pulled = pulled.copy()
+    less_pulled[4] -= [4.5, -3.0]
+    # Against flaw-free references, all tracks in one call as the pipeline makes it: the
+    # failed view is dropped, the point is unharmed; centres that fit no point are rejected.
+    track, seam = _final_track(views, pulled), _final_track(views, scattered)
+    _final_points(views, [track, seam], params, with_references=True)
     assert track.accepted and 4 not in track.views and len(track.views) == 11
     assert np.linalg.norm(track.position - truth) < 0.5
     assert np.abs(track.residuals).max() < 1.5
+    assert not seam.accepted and "after the final centres" in seam.reason
     # On the raw images the RMS decides: 11 px in one of 12 views is over 3 px RMS, and the
-    # same centres less pulled pass with all their views.
-    raw = _final_track(views, pulled)
-    _final_point(views, raw, params, with_references=False)
+    # same centres less pulled pass with all their views; the scatter is rejected again.
+    raw, less, seam = (_final_track(views, x) for x in (pulled, less_pulled, scattered))
+    _final_points(views, [raw, less, seam], params, with_references=False)
     assert not raw.accepted and raw.reason.startswith("residual")
-    pulled[4] -= [4.5, -3.0]
-    raw = _final_track(views, pulled)
-    _final_point(views, raw, params, with_references=False)
-    assert raw.accepted and len(raw.views) == 12
-    # Centres that fit no point (a seam followed along its length) are rejected either way.
-    scattered = exact + rng.normal(0.0, 4.0, exact.shape)
-    for with_references in (True, False):
-        track = _final_track(views, scattered)
-        _final_point(views, track, params, with_references=with_references)
-        assert not track.accepted and "after the final centres" in track.reason
+    assert less.accepted and len(less.views) == 12
+    assert not seam.accepted and "after the final centres" in seam.reason
+    # One call over several tracks gives each what a call of its own gives it.
+    alone = _final_track(views, pulled)
+    _final_points(views, [alone], params, with_references=True)
+    assert np.array_equal(alone.views, track.views)
+    assert np.allclose(alone.position, track.position, rtol=0, atol=1e-9)
 
 
 def _difference_images(n, shape, centre, sigma_xy, amplitude, seed):

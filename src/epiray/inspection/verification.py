@@ -85,33 +85,37 @@ def verify_tracks(views: ViewSet, frames: Sequence[FrameEvidence], tracks: Seque
                                     f"(copy evidence {ratio:.0%}): a structure of the part")
     centre_sigmas = (params.background_sigmas_px if with_references
                      else params.centre_sigmas_px)
-    for track in tracks:  # final sub-pixel centres and non-linear triangulation
+    checked = [track for track in tracks if track.accepted]
+    scales = []  # each checked track's Gaussian and window for its final centres
+    for track in checked:  # final sub-pixel centres
+        track.pixels = np.array([_precise_centre(frames[k], x)
+                                 for k, x in zip(track.views, track.pixels, strict=True)])
+        sigma, window = params.fit_sigma_px, FIT_RADIUS_PX
+        if images is not None and centre_sigmas:
+            # The flaw's own scale (the strongest blob over scales near the detection,
+            # median over the track) sets the Gaussian fitted for the final centre: a
+            # small fixed one on a large flaw is pulled by the background's gradient.
+            found = [scale_space_centre(images[k], x, centre_sigmas, params.centre_search_px)
+                     for k, x in zip(track.views, track.pixels, strict=True)]
+            sigma = max(params.fit_sigma_px, float(np.median([f[1] for f in found])))
+            track.features["scale"] = sigma  # the start of its size's fit
+            window = fit_radius(sigma, 20)
+            track.pixels = fit_blob_centres([images[k] for k in track.views],
+                                            [f[0] for f in found], sigma, window)
+        elif images is not None:
+            track.pixels = fit_blob_centres([images[k] for k in track.views],
+                                            track.pixels, sigma, window)
+        scales.append((sigma, window))
+    # their points through the full model, all tracks' Gauss-Newton steps at once
+    _final_points(views, checked, params, with_references)
+    for track in checked:
         if track.accepted:
-            track.pixels = np.array([_precise_centre(frames[k], x)
-                                     for k, x in zip(track.views, track.pixels, strict=True)])
-            sigma, window = params.fit_sigma_px, FIT_RADIUS_PX
-            if images is not None and centre_sigmas:
-                # The flaw's own scale (the strongest blob over scales near the detection,
-                # median over the track) sets the Gaussian fitted for the final centre: a
-                # small fixed one on a large flaw is pulled by the background's gradient.
-                found = [scale_space_centre(images[k], x, centre_sigmas,
-                                            params.centre_search_px)
-                         for k, x in zip(track.views, track.pixels, strict=True)]
-                sigma = max(params.fit_sigma_px, float(np.median([f[1] for f in found])))
-                track.features["scale"] = sigma  # the start of its size's fit
-                window = fit_radius(sigma, 20)
-                track.pixels = fit_blob_centres([images[k] for k in track.views],
-                                                [f[0] for f in found], sigma, window)
-            elif images is not None:
-                track.pixels = fit_blob_centres([images[k] for k in track.views],
-                                                track.pixels, sigma, window)
-            _final_point(views, track, params, with_references)
-            if track.accepted:
-                _weak_track_test(track, images, params, with_references)
-            if (track.accepted and params.reference_centres and raw_images is not None
-                    and mean_references is not None):
-                _reference_position(views, track, raw_images, mean_references, sigma, window,
-                                    params)
+            _weak_track_test(track, images, params, with_references)
+    if params.reference_centres and raw_images is not None and mean_references is not None:
+        kept = [(track, scale) for track, scale in zip(checked, scales, strict=True)
+                if track.accepted]
+        _reference_positions(views, [t for t, _ in kept], [s for _, s in kept], raw_images,
+                             mean_references, params)
     if with_references and params.symmetry_order > 1:
         _reject_ghosts(views, tracks, params, log_images, backgrounds)
 
@@ -161,11 +165,13 @@ def _reject_ghosts(views: ViewSet, tracks: Sequence[Track], params: InspectionPa
             track.reason = "a stronger flaw's symmetric copy (its ghost in the references)"
 
 
-def _reference_position(views: ViewSet, track: Track, raw_images: Sequence[np.ndarray],
-                        mean_references: Sequence[np.ndarray | None], sigma: float,
-                        window: int, params: InspectionParameters) -> None:
-    """Fit an accepted track's centres on the raw images against the mean references, then
-    (``params.joint_point``) its point to all those views' windows at once.
+def _reference_positions(views: ViewSet, tracks: Sequence[Track],
+                         scales: Sequence[tuple[float, int]], raw_images: Sequence[np.ndarray],
+                         mean_references: Sequence[np.ndarray | None],
+                         params: InspectionParameters) -> None:
+    """Fit accepted tracks' centres on the raw images against the mean references, each with
+    its ``(sigma, window)`` of ``scales``, then their points, and (``params.joint_point``)
+    each point to all its views' windows at once.
 
     The positive part of the difference to the dilated reference clips the part of a flaw
     that lies over a seam along an edge; measured on simulated wheels, that moved centres
@@ -174,15 +180,27 @@ def _reference_position(views: ViewSet, track: Track, raw_images: Sequence[np.nd
     which is millimetres of depth; the joint fit (:mod:`epiray.inspection.multiview_fit`)
     explains every window with one point and one blob scale, chosen over all views.
     """
-    track.pixels = fit_blob_centres([raw_images[k] for k in track.views], track.pixels,
-                                    sigma, window,
-                                    references=[mean_references[k] for k in track.views])
-    track.position, track.residuals = views.robust_refine(track.views, track.pixels,
-                                                          track.position, params.robust_px)
+    for track, (sigma, window) in zip(tracks, scales, strict=True):
+        track.pixels = fit_blob_centres([raw_images[k] for k in track.views], track.pixels,
+                                        sigma, window,
+                                        references=[mean_references[k] for k in track.views])
+    _robust_positions(views, tracks, [track.position for track in tracks], params)
     if params.joint_point:
-        track.position, track.residuals = joint_refit(
-            views, raw_images, mean_references, track.views, track.pixels, track.position,
-            track.residuals, params)
+        for track in tracks:
+            track.position, track.residuals = joint_refit(
+                views, raw_images, mean_references, track.views, track.pixels,
+                track.position, track.residuals, params)
+
+
+def _robust_positions(views: ViewSet, tracks: Sequence[Track], starts: Sequence[np.ndarray],
+                      params: InspectionParameters) -> None:
+    """Set each track's ``position`` and ``residuals`` to its centres' robust point
+    (:meth:`~epiray.inspection.views.ViewSet.robust_refine_many`) from its start (3,) mm."""
+    points, residuals = views.robust_refine_many(
+        [track.views for track in tracks], [track.pixels for track in tracks],
+        np.reshape(starts, (-1, 3)), params.robust_px)
+    for track, point, r in zip(tracks, points, residuals, strict=True):
+        track.position, track.residuals = point, r
 
 
 def joint_refit(views: ViewSet, raw_images: Sequence[np.ndarray],
@@ -297,9 +315,9 @@ def _weak_track_test(track: Track, images: Sequence[np.ndarray] | None,
                         f"contrast {contrast:.3f}")
 
 
-def _final_point(views: ViewSet, track: Track, params: InspectionParameters,
-                 with_references: bool) -> None:
-    """Triangulate a track from its final centres and decide whether they fit one point.
+def _final_points(views: ViewSet, tracks: Sequence[Track], params: InspectionParameters,
+                  with_references: bool) -> None:
+    """Triangulate tracks from their final centres and decide whether each fits one point.
 
     On the raw images the RMS residual decides (``max_final_rms_px``). On differences to
     flaw-free references the centres of a real blob fit one 3-D point but in the odd view
@@ -308,29 +326,30 @@ def _final_point(views: ViewSet, track: Track, params: InspectionParameters,
     (``max_final_median_px``), and views off by more than ``outlier_px`` are then dropped
     as failed fits and the point refined without them.
     """
-    start, _ = views.triangulate(track.views, track.pixels)
-    track.position, track.residuals = views.robust_refine(track.views, track.pixels, start,
-                                                          params.robust_px)
-    if not with_references:
-        if track.rms_px > params.max_final_rms_px:
+    _robust_positions(views, tracks, [views.triangulate(track.views, track.pixels)[0]
+                                      for track in tracks], params)
+    trimmed = []  # tracks that lost views: their points refined again without them
+    for track in tracks:
+        if not with_references:
+            if track.rms_px > params.max_final_rms_px:
+                track.accepted = False
+                track.reason = (f"residual {track.rms_px:.2f} px after the final centres "
+                                f"(> {params.max_final_rms_px})")
+            continue
+        median = float(np.median(np.abs(track.residuals)))
+        if median > params.max_final_median_px:
             track.accepted = False
-            track.reason = (f"residual {track.rms_px:.2f} px after the final centres "
-                            f"(> {params.max_final_rms_px})")
-        return
-    median = float(np.median(np.abs(track.residuals)))
-    if median > params.max_final_median_px:
-        track.accepted = False
-        track.reason = (f"median residual {median:.2f} px after the final centres "
-                        f"(> {params.max_final_median_px})")
-        return
-    keep = np.abs(track.residuals) <= params.outlier_px
-    if keep.all():
-        return
-    if keep.sum() < params.min_views:
-        track.accepted = False
-        track.reason = f"{keep.sum()} views fit the final point (< {params.min_views})"
-        return
-    track.views, track.pixels = track.views[keep], track.pixels[keep]
-    track.evidence = track.evidence[keep]
-    track.position, track.residuals = views.robust_refine(track.views, track.pixels,
-                                                          track.position, params.robust_px)
+            track.reason = (f"median residual {median:.2f} px after the final centres "
+                            f"(> {params.max_final_median_px})")
+            continue
+        keep = np.abs(track.residuals) <= params.outlier_px
+        if keep.all():
+            continue
+        if keep.sum() < params.min_views:
+            track.accepted = False
+            track.reason = f"{keep.sum()} views fit the final point (< {params.min_views})"
+            continue
+        track.views, track.pixels = track.views[keep], track.pixels[keep]
+        track.evidence = track.evidence[keep]
+        trimmed.append(track)
+    _robust_positions(views, trimmed, [track.position for track in trimmed], params)

@@ -108,7 +108,9 @@ class ViewSet:
                               ) -> tuple[np.ndarray, np.ndarray]:
         """Pixels of one point in views and their derivatives by the point.
 
-        Central differences (1 um), all evaluations in one projection call.
+        In closed form: the model's :meth:`~epiray.geometry.model.ProjectionModel.ideal_jacobian`
+        times the derivative of the ideal-plane projection, ``(M_i - u_i M_3) / h_3`` for the
+        rows ``M`` of a view's matrix, its ideal point ``u`` and depth ``h_3``.
 
         Parameters
         ----------
@@ -119,13 +121,50 @@ class ViewSet:
         -------
         pixels : ndarray, (V, 2), px
         jacobian : ndarray, (2 V, 3), px per mm
-            Rows ``x`` then ``y`` of each view in turn.
+            Rows ``x`` then ``y`` of each view in turn; NaN where the point has no image.
+
+        Examples
+        --------
+        >>> from epiray import HyperbolicModel
+        >>> model = HyperbolicModel.c0001()
+        >>> views = ViewSet(model, [Pose.from_manipulator(1.27, 88, 510, 0.032, 0, 0.5)])
+        >>> p, step = np.array([-40.0, 10.0, -15.0]), 1e-4
+        >>> _, jac = views.project_with_jacobian(p, np.array([0]))
+        >>> numeric = (views.project(p + step * np.eye(3))
+        ...            - views.project(p - step * np.eye(3)))[0].T / (2 * step)
+        >>> bool(np.allclose(jac, numeric, rtol=1e-7, atol=1e-9))
+        True
         """
-        step = 1e-3  # mm
-        probes = np.concatenate([np.zeros((1, 3)), step * np.eye(3), -step * np.eye(3)])
-        x = self.project(point + probes, views)  # (V, 7, 2)
-        jac = ((x[:, 1:4] - x[:, 4:7]) / (2 * step)).transpose(0, 2, 1).reshape(-1, 3)
-        return x[:, 0], jac
+        pixels, jac = self._project_each(np.reshape(point, (1, 3)),
+                                         np.asarray(views, int)[None])
+        return pixels[0], jac[0].reshape(-1, 3)
+
+    def _project_each(self, points: np.ndarray, views: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels (T, V, 2) of each of T points (T, 3) mm in its own views (T, V), and their
+        derivatives by the point (T, V, 2, 3) px/mm; NaN where a point has no image."""
+        mats = self.matrices[views]  # (T, V, 3, 4)
+        h = np.einsum("tvij,tj->tvi", mats[..., :3], points) + mats[..., 3]
+        depth = h[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ideal = h[..., :2] / depth[..., None]
+        ideal[depth <= 0] = np.nan
+        flat = ideal.reshape(-1, 2)
+        ok = np.isfinite(flat).all(axis=1)
+        ok[ok] = self.model.ideal_domain(flat[ok])
+        flat[~ok] = np.nan
+        pixels = np.full_like(flat, np.nan)
+        jac = np.full((len(flat), 2, 2), np.nan)
+        if ok.any():
+            pixels[ok] = self.model.ideal_to_pixels(flat[ok])
+            jac[ok] = self.model.ideal_jacobian(flat[ok])
+        # d ideal_i / d X = (M_i - ideal_i M_3) / h_3 over the first three columns of M
+        d_ideal = (mats[..., :2, :3] - ideal[..., None] * mats[..., 2:3, :3]) \
+            / depth[..., None, None]
+        d_pixel = jac.reshape(ideal.shape + (2,)) @ d_ideal
+        pixels = pixels.reshape(ideal.shape)
+        d_pixel[~np.isfinite(pixels).all(axis=-1)] = np.nan
+        return pixels, d_pixel
 
     def back_project_to_plane(self, views: np.ndarray, pixels: np.ndarray, z_mm: float
                               ) -> np.ndarray:
@@ -173,7 +212,7 @@ class ViewSet:
                ) -> tuple[np.ndarray, np.ndarray]:
         """Minimise the pixel reprojection error of one point through the full model.
 
-        Gauss-Newton from ``start`` with the central-difference Jacobian of
+        Gauss-Newton from ``start`` with the closed-form Jacobian of
         :meth:`project_with_jacobian`.
 
         Parameters
@@ -191,23 +230,11 @@ class ViewSet:
         point : ndarray, (3,), mm
         residuals : ndarray, (V,), px
         """
-        views = np.asarray(views, int)
-        root = np.ones(len(views)) if weights is None else np.sqrt(np.asarray(weights, float))
-        root = np.repeat(root, 2)
-        target = np.asarray(pixels, dtype=np.float64)
-        point = np.asarray(start, dtype=np.float64).copy()
-        for _ in range(iterations):
-            x, jac = self.project_with_jacobian(point, views)
-            r = (x - target).reshape(-1)
-            ok = np.isfinite(r) & np.isfinite(jac).all(axis=1)
-            if ok.sum() < 3:
-                break
-            delta = np.linalg.lstsq(jac[ok] * root[ok, None], -r[ok] * root[ok], rcond=None)[0]
-            point += delta
-            if np.abs(delta).max() < 1e-6:
-                break
-        residuals = np.linalg.norm(self.project(point[None], views)[:, 0] - target, axis=1)
-        return point, residuals
+        fixed = np.ones(len(views)) if weights is None else np.asarray(weights, float)
+        points, residuals = self._gauss_newton(
+            np.asarray(views, int)[None], np.asarray(pixels, dtype=np.float64)[None],
+            np.reshape(start, (1, 3)), iterations, lambda r: fixed[None])
+        return points[0], residuals[0]
 
     def position_sigma(self, views: np.ndarray, point: np.ndarray, residuals: np.ndarray,
                        floor_px: float = 0.3) -> np.ndarray:
@@ -256,9 +283,14 @@ class ViewSet:
         return np.sqrt(np.clip(np.diag(cov), 0.0, None))
 
     def robust_refine(self, views: np.ndarray, pixels: np.ndarray, start: np.ndarray,
-                      scale_px: float = 1.0, rounds: int = 10
+                      scale_px: float = 1.0, max_steps: int = 60
                       ) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`refine` with Cauchy weights ``1 / (1 + (r / scale_px)^2)`` (IRLS).
+        """The point of least Cauchy loss ``ln(1 + (r / scale_px)^2)`` over its views.
+
+        :meth:`refine` first, unweighted; then iteratively reweighted least squares, one
+        Gauss-Newton step per reweighting with the weights ``1 / (1 + (r / scale_px)^2)`` of
+        the residuals ``r`` at the point as it then is, until a step moves it by less than a
+        nanometre.
 
         Depth is weakly determined when the rotation axis is nearly parallel to the beam, so
         a few views whose centre is pulled off by a neighbouring edge would shift the point
@@ -274,8 +306,8 @@ class ViewSet:
             Initial point, mm.
         scale_px : float
             Residual at which a view's weight halves, px.
-        rounds : int
-            Reweighting rounds after the unweighted :meth:`refine`.
+        max_steps : int
+            Reweighted steps at most.
 
         Returns
         -------
@@ -296,8 +328,120 @@ class ViewSet:
         >>> [round(float(np.linalg.norm(p - truth)), 1) for p in (plain, robust)]
         [8.7, 1.1]
         """
-        point, residuals = self.refine(views, pixels, start)
-        for _ in range(rounds):
-            weights = 1.0 / (1.0 + (np.nan_to_num(residuals, nan=1e3) / scale_px) ** 2)
-            point, residuals = self.refine(views, pixels, point, weights=weights)
-        return point, residuals
+        points, residuals = self.robust_refine_many([views], [pixels], np.reshape(start, (1, 3)),
+                                                    scale_px, max_steps)
+        return points[0], residuals[0]
+
+    def robust_refine_many(self, views: Sequence[np.ndarray], pixels: Sequence[np.ndarray],
+                           starts: np.ndarray, scale_px: float = 1.0, max_steps: int = 60
+                           ) -> tuple[np.ndarray, list[np.ndarray]]:
+        """:meth:`robust_refine` of T points at once, each in its own views.
+
+        The same iteration as T calls of :meth:`robust_refine`, a step of every point still
+        moving in one projection: tracking refines tens of points, each costing more in
+        Python overhead than in arithmetic on its own.
+
+        Parameters
+        ----------
+        views : sequence of ndarray of int, (V_t,) each, length T
+        pixels : sequence of ndarray, (V_t, 2) each
+            Each point's centre in each of its views, px.
+        starts : ndarray, (T, 3)
+            Initial points, mm.
+        scale_px, max_steps
+            As :meth:`robust_refine`.
+
+        Returns
+        -------
+        points : ndarray, (T, 3), mm
+        residuals : list of ndarray, (V_t,) each, px
+
+        Examples
+        --------
+        >>> from epiray import HyperbolicModel
+        >>> model = HyperbolicModel.c0001()
+        >>> poses = [Pose.from_manipulator(1.27, 88, 510, 0.032, 0, 0.09 * k) for k in range(8)]
+        >>> views = ViewSet(model, poses)
+        >>> truth = np.array([[-40.0, 10.0, -15.0], [20.0, -30.0, 5.0]])
+        >>> x = views.project(truth)
+        >>> seen = [np.arange(8), np.arange(2, 7)]
+        >>> points, _ = views.robust_refine_many(seen, [x[seen[0], 0], x[seen[1], 1]],
+        ...                                      truth + 1.0)
+        >>> bool(np.allclose(points, truth, atol=1e-6))
+        True
+        """
+        if len(views) == 0:
+            return np.zeros((0, 3)), []
+        sizes = [len(v) for v in views]
+        padded = np.zeros((len(views), max(sizes)), int)
+        target = np.full(padded.shape + (2,), np.nan)  # NaN: no residual, as a missed view
+        for t, (v, x) in enumerate(zip(views, pixels, strict=True)):
+            padded[t, :sizes[t]] = v
+            target[t, :sizes[t]] = x
+        ones = np.ones(padded.shape)
+        points, _ = self._gauss_newton(padded, target, np.asarray(starts, dtype=np.float64),
+                                       6, lambda r: ones[:len(r)])
+
+        def cauchy(r):
+            return 1.0 / (1.0 + (np.nan_to_num(r, nan=1e3) / scale_px) ** 2)
+
+        points, residuals = self._gauss_newton(padded, target, points, max_steps, cauchy)
+        return points, [r[:n] for r, n in zip(residuals, sizes, strict=True)]
+
+    def _gauss_newton(self, views: np.ndarray, target: np.ndarray, starts: np.ndarray,
+                      steps: int, weights) -> tuple[np.ndarray, np.ndarray]:
+        """Gauss-Newton of T points (T, 3) mm on their pixel residuals, each in its own views
+        (T, V) against its ``target`` pixels (T, V, 2; NaN where a view has none).
+
+        ``weights(residuals)`` gives the views' weights (A, V) from the current residuals
+        (A, V) px of the A points still moving (reweighted at every step). A point stops
+        when a step moves it by less than a nanometre, or when fewer than three finite
+        residuals or a singular system leave it undetermined; after ``steps`` steps at
+        most. Returns the points and their residuals (T, V), px.
+        """
+        points = starts.copy()
+        x, jac = self._project_each(points, views)
+        active = np.ones(len(points), bool)
+        for _ in range(steps):
+            a = np.nonzero(active)[0]
+            if a.size == 0:
+                break
+            r = x[a] - target[a]  # (A, V, 2)
+            residuals = np.linalg.norm(r, axis=2)
+            w = np.repeat(weights(residuals), 2, axis=1).reshape(r.shape)
+            ok = np.isfinite(r) & np.isfinite(jac[a]).all(axis=3)
+            w, r = np.where(ok, w, 0.0), np.where(ok, r, 0.0)
+            j = np.where(ok[..., None], jac[a], 0.0)
+            normal = np.einsum("avik,avi,avil->akl", j, w, j)
+            rhs = -np.einsum("avik,avi,avi->ak", j, w, r)
+            delta, solved = _solve_each(normal, rhs, ok.reshape(len(a), -1).sum(axis=1) >= 3)
+            active[a[~solved]] = False
+            a, delta = a[solved], delta[solved]
+            points[a] += delta
+            x[a], jac[a] = self._project_each(points[a], views[a])
+            active[a[np.abs(delta).max(axis=1) < _CONVERGED_MM]] = False
+        return points, np.linalg.norm(x - target, axis=2)
+
+
+_CONVERGED_MM = 1e-6  # a Gauss-Newton step this small ends the iteration
+
+
+def _solve_each(normal: np.ndarray, rhs: np.ndarray, determined: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Solutions (A, 3) of the normal equations ``normal`` (A, 3, 3) ``x = rhs`` (A, 3),
+    and which of them are (A,): those ``determined`` whose system is not singular.
+
+    Normal equations, not a QR solve: three unknowns, and a point's depth, though weak,
+    is far from the conditioning at which they would lose digits.
+    """
+    out = np.zeros(rhs.shape)
+    solved = determined.copy()
+    try:
+        out[solved] = np.linalg.solve(normal[solved], rhs[solved, :, None])[..., 0]
+    except np.linalg.LinAlgError:  # rare: one by one, to find the singular ones
+        for i in np.nonzero(solved)[0]:
+            try:
+                out[i] = np.linalg.solve(normal[i], rhs[i])
+            except np.linalg.LinAlgError:
+                solved[i] = False
+    return out, solved

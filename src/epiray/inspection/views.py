@@ -64,6 +64,12 @@ class ViewSet:
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         mats = self.matrices if views is None else self.matrices[np.asarray(views, int)]
         h = np.einsum("vij,nj->vni", mats[:, :, :3], points) + mats[:, None, :, 3]
+        return self._image_of(h)[1]
+
+    def _image_of(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Where homogeneous ideal-plane points ``h`` (..., 3) have their image: the ideal
+        points (..., 2) mm (NaN behind the source), the pixels (..., 2) (NaN also outside
+        the model's domain) and, flat (prod(...),), which have one."""
         with np.errstate(divide="ignore", invalid="ignore"):
             ideal = h[..., :2] / h[..., 2:3]
         ideal[h[..., 2] <= 0] = np.nan
@@ -73,7 +79,7 @@ class ViewSet:
         pixels = np.full_like(flat, np.nan)
         if ok.any():
             pixels[ok] = self.model.ideal_to_pixels(flat[ok])
-        return pixels.reshape(ideal.shape)
+        return ideal, pixels.reshape(ideal.shape), ok
 
     def triangulate(self, views: np.ndarray, pixels: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray]:
@@ -145,24 +151,14 @@ class ViewSet:
         derivatives by the point (T, V, 2, 3) px/mm; NaN where a point has no image."""
         mats = self.matrices[views]  # (T, V, 3, 4)
         h = np.einsum("tvij,tj->tvi", mats[..., :3], points) + mats[..., 3]
-        depth = h[..., 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ideal = h[..., :2] / depth[..., None]
-        ideal[depth <= 0] = np.nan
-        flat = ideal.reshape(-1, 2)
-        ok = np.isfinite(flat).all(axis=1)
-        ok[ok] = self.model.ideal_domain(flat[ok])
-        flat[~ok] = np.nan
-        pixels = np.full_like(flat, np.nan)
-        jac = np.full((len(flat), 2, 2), np.nan)
+        ideal, pixels, ok = self._image_of(h)
+        jac = np.full((ok.size, 2, 2), np.nan)
         if ok.any():
-            pixels[ok] = self.model.ideal_to_pixels(flat[ok])
-            jac[ok] = self.model.ideal_jacobian(flat[ok])
+            jac[ok] = self.model.ideal_jacobian(ideal.reshape(-1, 2)[ok])
         # d ideal_i / d X = (M_i - ideal_i M_3) / h_3 over the first three columns of M
         d_ideal = (mats[..., :2, :3] - ideal[..., None] * mats[..., 2:3, :3]) \
-            / depth[..., None, None]
+            / h[..., 2, None, None]
         d_pixel = jac.reshape(ideal.shape + (2,)) @ d_ideal
-        pixels = pixels.reshape(ideal.shape)
         d_pixel[~np.isfinite(pixels).all(axis=-1)] = np.nan
         return pixels, d_pixel
 

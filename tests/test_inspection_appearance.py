@@ -99,6 +99,29 @@ def test_a_dark_blob_registers_in_no_view():
                             12.0) is None
 
 
+def test_a_view_whose_reference_misses_an_edge_beside_the_flaw_weighs_less():
+    """Five views along a short arc (depth weakly determined), the first with an edge of the
+    part passing 5 px from the flaw that its reference does not have, as where a symmetric
+    copy's edge is misaligned. Its registration explains its window worse, so its centre
+    weighs less: over eight noise seeds the edge costs the point under 0.2 mm on average
+    (counted like the others, 1.0 mm)."""
+    views = ViewSet(HyperbolicModel.c0001(), synthetic_poses(5))
+    ids = np.arange(5)
+    yy, xx = np.mgrid[:572, :768].astype(np.float64)
+    centre = views.project(TRUTH[None], [0])[0, 0]
+    edge = 3.0 * (1.0 + np.tanh((yy - centre[1] - 5.0 + 0.3 * (xx - centre[0])) / 1.5))
+    clean, edged = [], []
+    for seed in range(8):
+        images, references = _scene(views, [(TRUTH, 6.0)], 3.0, 0.5, seed)
+        clean.append(appearance_point(views, images, references, ids, START, 12.0).position)
+        images[0] = (images[0] + edge).astype(np.float32)
+        edged.append(appearance_point(views, images, references, ids, START, 12.0).position)
+    clean_error, edged_error = (np.linalg.norm(np.array(p) - TRUTH, axis=1).mean()
+                                for p in (clean, edged))
+    assert clean_error < 0.5
+    assert edged_error < clean_error + 0.2
+
+
 def _dome_scene(views: ViewSet, domes, noise: float, seed: int):
     """Log images of voids, balls ``domes`` [(centre, radius_mm, tilt_per_mm, amplitude)]
     rendered ray by ray through the full model (the intensifier's distortion included): each

@@ -231,6 +231,32 @@ def test_robust_refinement_of_many_points_is_each_one_refined_alone():
     assert error < 1.0 and error < 0.5 * np.linalg.norm(plain - TRUE_POINTS[0])
 
 
+def test_view_scales_weigh_each_view_by_how_well_its_centre_is_known():
+    # Five views along a short arc, the depth weakly determined: one view's centre pulled
+    # off by a pixel and a half, as an edge beside a flaw pulls it, moves the point by
+    # millimetres when it counts as much as the others.
+    model = HyperbolicModel.c0001()
+    views = ViewSet(model, synthetic_poses(5))
+    rng = np.random.default_rng(5)
+    truth = TRUE_POINTS[1]
+    ids = np.arange(5)
+    centres = views.project(truth[None])[:, 0] + rng.normal(0.0, 0.1, (5, 2))
+    centres[0] += [1.2, -0.9]
+    start = truth + [0.5, -0.5, 3.0]
+    same, r_same = views.robust_refine(ids, centres, start)
+    ones, r_ones = views.robust_refine(ids, centres, start, view_scales=np.ones(5))
+    assert np.array_equal(same, ones) and np.array_equal(r_same, r_ones)
+    # Cauchy's weights out of the way, the scales are those of weighted least squares
+    scales = np.array([3.0, 1.0, 0.8, 1.2, 1.0])
+    point, _ = views.robust_refine(ids, centres, start, scale_px=1e9, view_scales=scales)
+    weighted, _ = views.refine(ids, centres, start, iterations=50, weights=1.0 / scales ** 2)
+    assert np.allclose(point, weighted, atol=1e-6)
+    # the pulled view known four times less well: its pull is mostly gone
+    told, _ = views.robust_refine(ids, centres, start, view_scales=[4.0, 1, 1, 1, 1])
+    error, unweighted = (np.linalg.norm(p - truth) for p in (told, same))
+    assert unweighted > 1.0 and error < 0.25 * unweighted
+
+
 def test_final_centres_one_failed_view_is_dropped_a_scatter_is_rejected():
     model = HyperbolicModel.c0001()
     poses = synthetic_poses(12)

@@ -24,7 +24,9 @@ Here the model is the flaw's own appearance:
    the template's amplitude and the background solved linearly per view).
 4. The point is triangulated from the registered centres and moved, within the grid's
    plane, onto the template's centroid: the flaw's positive mass, which for a cluster is
-   the centroid of its voids' missing metal (in the log image a void adds its chord).
+   the centroid of its voids' missing metal (in the log image a void adds its chord). A
+   view whose registration leaves more of its window unexplained than the typical view
+   (the standard error of its shift) counts for less in the triangulation.
 
 With the camera's response (:mod:`epiray.inspection.radiometry`) a void adds its chord times
 the view's contrast *gain* at each pixel, which glare and the dark level make fall steeply
@@ -319,13 +321,17 @@ def _template(st: _Stack, pixels: np.ndarray, grid: tuple[np.ndarray, np.ndarray
 
 def _register(st: _Stack, x: np.ndarray, j2: np.ndarray, offsets: np.ndarray,
               templates: np.ndarray, spacing: float, radius_px: float
-              ) -> tuple[np.ndarray, np.ndarray]:
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each view's shift (V, 2) px that registers its window onto its template (V, G, G),
-    and whether the view is usable: the template's amplitude there positive, the shift
-    under ``MAX_SHIFT_PX`` (V,). ``offsets`` (V, L L, 2) mm: where each window pixel's ray
-    meets the template's plane, from the point; a view's shift moves them by its inverse
-    through ``j2`` (V, 2, 2) px/mm. With the contrast gain ``st.gain``, the templates are of
-    missing metal, and a view's image of it is the template times its gain at each pixel."""
+    whether the view is usable: the template's amplitude there positive, the shift under
+    ``MAX_SHIFT_PX`` (V,), and the shift's standard error (V,) px: the residual's RMS over
+    the window times the root mean of the inverse normal matrix's diagonal. A window its
+    template explains badly (an edge beside the flaw that its reference misses) has a
+    larger residual, and the centre it gives is less sure. ``offsets`` (V, L L, 2) mm:
+    where each window pixel's ray meets the template's plane, from the point; a view's
+    shift moves them by its inverse through ``j2`` (V, 2, 2) px/mm. With the contrast gain
+    ``st.gain``, the templates are of missing metal, and a view's image of it is the
+    template times its gain at each pixel."""
     n = (templates.shape[1] - 1) // 2
     grad_y, grad_x = np.gradient(templates, spacing, axis=(1, 2))
     half = (st.y.shape[1] - 1) // 2
@@ -372,7 +378,9 @@ def _register(st: _Stack, x: np.ndarray, j2: np.ndarray, offsets: np.ndarray,
         if length.max() < 1e-3:
             break
     good = (amplitude > 0) & (np.hypot(*shift.T) < MAX_SHIFT_PX) & np.isfinite(shift).all(axis=1)
-    return shift, good
+    rms = np.sqrt((residual ** 2).sum(axis=1) / np.maximum(weight.sum(axis=1), 1.0))
+    error = rms * np.sqrt(np.trace(np.linalg.inv(normal), axis1=1, axis2=2) / 2)
+    return shift, good, error
 
 
 def _extent_px(log_images: Sequence[np.ndarray], references: Sequence[np.ndarray | None],
@@ -500,14 +508,20 @@ def _rounds(views: ViewSet, log_images: Sequence[np.ndarray],
         side = 2 * n + 1
         offsets = views.back_project_to_plane(picked, _window_pixels(st), float(point[2]))
         offsets -= point[:2]
-        shift, good = _register(st, x, j2, offsets, loo.reshape(-1, side, side), spacing,
-                                radius_px)
-        good &= usable
+        shift, good, error = _register(st, x, j2, offsets, loo.reshape(-1, side, side),
+                                       spacing, radius_px)
+        good &= usable & np.isfinite(error) & (error > 0)
         if good.sum() < MIN_VIEWS:
             return None
         registered = picked[good]
         centres = x[good] + shift[good]
-        point, _ = views.robust_refine(registered, centres, point, robust_px)
+        # A view whose centre is known less well than the typical one weighs less: with few
+        # views along a short arc a pixel of one view's error is millimetres of depth. None
+        # weighs more: the errors that matter are biases, which a small residual does not
+        # rule out (weighing the best views up too took a cluster 2 mm off, sup5 #3).
+        scales = np.maximum(error[good] / np.median(error[good]), 1.0)
+        point, _ = views.robust_refine(registered, centres, point, robust_px,
+                                       view_scales=scales)
         mass = np.clip(template, 0.0, None) * disc
         if gain is not None:
             # the centroid of the void's missing metal, not of its image through the camera

@@ -229,7 +229,7 @@ class ViewSet:
         fixed = np.ones(len(views)) if weights is None else np.asarray(weights, float)
         points, residuals = self._gauss_newton(
             np.asarray(views, int)[None], np.asarray(pixels, dtype=np.float64)[None],
-            np.reshape(start, (1, 3)), iterations, lambda r: fixed[None])
+            np.reshape(start, (1, 3)), iterations, lambda r, moving: fixed[None])
         return points[0], residuals[0]
 
     def position_sigma(self, views: np.ndarray, point: np.ndarray, residuals: np.ndarray,
@@ -279,7 +279,8 @@ class ViewSet:
         return np.sqrt(np.clip(np.diag(cov), 0.0, None))
 
     def robust_refine(self, views: np.ndarray, pixels: np.ndarray, start: np.ndarray,
-                      scale_px: float = 1.0, max_steps: int = 60
+                      scale_px: float = 1.0, max_steps: int = 60,
+                      view_scales: np.ndarray | None = None
                       ) -> tuple[np.ndarray, np.ndarray]:
         """The point of least Cauchy loss ``ln(1 + (r / scale_px)^2)`` over its views.
 
@@ -293,6 +294,10 @@ class ViewSet:
         by millimetres under plain least squares; the robust weights let the consistent
         majority of the views decide.
 
+        With ``view_scales`` each view's residual is measured in its own unit first: a view
+        whose centre is known less well (its scale 2: twice the typical error) weighs a
+        quarter in the first fit, and its Cauchy weight halves at twice ``scale_px``.
+
         Parameters
         ----------
         views : ndarray of int, (V,)
@@ -304,6 +309,9 @@ class ViewSet:
             Residual at which a view's weight halves, px.
         max_steps : int
             Reweighted steps at most.
+        view_scales : ndarray, (V,), optional
+            Each view's centre error relative to the others' (default 1 each): the
+            residuals are divided by it.
 
         Returns
         -------
@@ -324,12 +332,14 @@ class ViewSet:
         >>> [round(float(np.linalg.norm(p - truth)), 1) for p in (plain, robust)]
         [8.7, 1.1]
         """
-        points, residuals = self.robust_refine_many([views], [pixels], np.reshape(start, (1, 3)),
-                                                    scale_px, max_steps)
+        points, residuals = self.robust_refine_many(
+            [views], [pixels], np.reshape(start, (1, 3)), scale_px, max_steps,
+            None if view_scales is None else [view_scales])
         return points[0], residuals[0]
 
     def robust_refine_many(self, views: Sequence[np.ndarray], pixels: Sequence[np.ndarray],
-                           starts: np.ndarray, scale_px: float = 1.0, max_steps: int = 60
+                           starts: np.ndarray, scale_px: float = 1.0, max_steps: int = 60,
+                           view_scales: Sequence[np.ndarray] | None = None
                            ) -> tuple[np.ndarray, list[np.ndarray]]:
         """:meth:`robust_refine` of T points at once, each in its own views.
 
@@ -346,6 +356,8 @@ class ViewSet:
             Initial points, mm.
         scale_px, max_steps
             As :meth:`robust_refine`.
+        view_scales : sequence of ndarray, (V_t,) each, optional
+            As :meth:`robust_refine`, each point's.
 
         Returns
         -------
@@ -371,15 +383,17 @@ class ViewSet:
         sizes = [len(v) for v in views]
         padded = np.zeros((len(views), max(sizes)), int)
         target = np.full(padded.shape + (2,), np.nan)  # NaN: no residual, as a missed view
+        scales = np.ones(padded.shape)
         for t, (v, x) in enumerate(zip(views, pixels, strict=True)):
             padded[t, :sizes[t]] = v
             target[t, :sizes[t]] = x
-        ones = np.ones(padded.shape)
+            if view_scales is not None:
+                scales[t, :sizes[t]] = view_scales[t]
         points, _ = self._gauss_newton(padded, target, np.asarray(starts, dtype=np.float64),
-                                       6, lambda r: ones[:len(r)])
+                                       6, lambda r, moving: 1.0 / scales[moving] ** 2)
 
-        def cauchy(r):
-            return 1.0 / (1.0 + (np.nan_to_num(r, nan=1e3) / scale_px) ** 2)
+        def cauchy(r, moving):
+            return 1.0 / (scales[moving] ** 2 + (np.nan_to_num(r, nan=1e3) / scale_px) ** 2)
 
         points, residuals = self._gauss_newton(padded, target, points, max_steps, cauchy)
         return points, [r[:n] for r, n in zip(residuals, sizes, strict=True)]
@@ -389,11 +403,12 @@ class ViewSet:
         """Gauss-Newton of T points (T, 3) mm on their pixel residuals, each in its own views
         (T, V) against its ``target`` pixels (T, V, 2; NaN where a view has none).
 
-        ``weights(residuals)`` gives the views' weights (A, V) from the current residuals
-        (A, V) px of the A points still moving (reweighted at every step). A point stops
-        when a step moves it by less than a nanometre, or when fewer than three finite
-        residuals or a singular system leave it undetermined; after ``steps`` steps at
-        most. Returns the points and their residuals (T, V), px.
+        ``weights(residuals, moving)`` gives the views' weights (A, V) from the current
+        residuals (A, V) px of the A points still moving, ``moving`` (A,) their indices
+        (reweighted at every step). A point stops when a step moves it by less than a
+        nanometre, or when fewer than three finite residuals or a singular system leave it
+        undetermined; after ``steps`` steps at most. Returns the points and their residuals
+        (T, V), px.
         """
         points = starts.copy()
         x, jac = self._project_each(points, views)
@@ -404,7 +419,7 @@ class ViewSet:
                 break
             r = x[a] - target[a]  # (A, V, 2)
             residuals = np.linalg.norm(r, axis=2)
-            w = np.repeat(weights(residuals), 2, axis=1).reshape(r.shape)
+            w = np.repeat(weights(residuals, a), 2, axis=1).reshape(r.shape)
             ok = np.isfinite(r) & np.isfinite(jac[a]).all(axis=3)
             w, r = np.where(ok, w, 0.0), np.where(ok, r, 0.0)
             j = np.where(ok[..., None], jac[a], 0.0)

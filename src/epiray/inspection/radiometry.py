@@ -24,6 +24,7 @@ used.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import asdict, dataclass
 
@@ -173,8 +174,8 @@ class ContrastGain:
         -------
         ContrastGain
         """
-        other = ContrastGain(self.image, self.response, reference)
-        other._glare = self._glare  # the same holder: computed once for both
+        other = copy.copy(self)  # the same image, scale and glare holder: computed once
+        other.reference = reference
         return other
 
     @property

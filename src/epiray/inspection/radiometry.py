@@ -186,11 +186,9 @@ class ContrastGain:
     def __getitem__(self, index) -> np.ndarray:
         """The gain over ``index``, a pair of slices (rows, columns), float32."""
         grey, above = self._grey(index)
-        response = self.response
-        gain = np.float32(response.gamma) * above / (1.0 + grey)
-        if response.glare > 0:
-            glare = self._glare_field()[index]
-            local = above ** np.float32(1.0 / response.gamma)
+        gain = np.float32(self.response.gamma) * above / (1.0 + grey)
+        local, glare = self._light(above, index)
+        if glare is not None:
             with np.errstate(divide="ignore", invalid="ignore"):
                 share = np.where(local > 0, 1.0 - glare / local, 0.0)
             gain = gain * np.clip(share, 0.0, 1.0)
@@ -217,12 +215,20 @@ class ContrastGain:
             direct light is left above the dark level and the glare.
         """
         _, above = self._grey(index)
-        direct = above ** np.float32(1.0 / self.response.gamma)
-        if self.response.glare > 0:
-            direct = direct - self._glare_field()[index]
+        direct, glare = self._light(above, index)
+        if glare is not None:
+            direct = direct - glare
         with np.errstate(divide="ignore"):
             return np.where(direct > 0, np.log(np.maximum(direct, 1e-30)),
                             np.nan).astype(np.float32)
+
+    def _light(self, above: np.ndarray, index) -> tuple[np.ndarray, np.ndarray | None]:
+        """The signal ``above ** (1 / gamma)`` (the light, glare and all, up to a factor)
+        of a rectangle's excess over the dark level, and the glare there in the same
+        units, or None when the response has none."""
+        signal = above ** np.float32(1.0 / self.response.gamma)
+        glare = self._glare_field()[index] if self.response.glare > 0 else None
+        return signal, glare
 
     def _grey(self, index) -> tuple[np.ndarray, np.ndarray]:
         """The grey value the gain is taken at over ``index``, on ``log_grey``'s 8-bit

@@ -187,8 +187,8 @@ class ContrastGain:
         """The gain over ``index``, a pair of slices (rows, columns), float32."""
         grey, above = self._grey(index)
         gain = np.float32(self.response.gamma) * above / (1.0 + grey)
-        local, glare = self._light(above, index)
-        if glare is not None:
+        if self.response.glare > 0:  # without glare the signal is not needed
+            local, glare = self._light(above, index)
             with np.errstate(divide="ignore", invalid="ignore"):
                 share = np.where(local > 0, 1.0 - glare / local, 0.0)
             gain = gain * np.clip(share, 0.0, 1.0)

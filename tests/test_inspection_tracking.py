@@ -159,6 +159,30 @@ def test_merge_groups_tracks_following_one_flaw():
     assert groups == [[0, 2], [1]]
 
 
+def test_merge_keeps_apart_two_flaws_no_point_fits():
+    # Two pores 3 mm apart, 12 px apart in every image (within merge_px), each seen in its
+    # own part of the sequence: their merged centres switch from one to the other and fit
+    # no point (4.7 px RMS). Two maxima of one flaw, 0.5 mm apart, still merge.
+    viewset = ViewSet(HyperbolicModel.c0001(), synthetic_poses(20))
+    rng = np.random.default_rng(3)
+
+    def track(point, views, evidence):
+        pixels = viewset.project(point[None], views)[:, 0] + rng.normal(0, 0.3, (len(views), 2))
+        return Track(point, views, pixels, np.full(len(views), evidence), np.zeros(len(views)),
+                     evidence * len(views), True)
+
+    first = track(TRUE_POINTS[0], np.arange(0, 14), 2.0)
+    second = track(TRUE_POINTS[0] + [3.0, 0.0, 0.0], np.arange(6, 20), 1.5)
+    maximum = track(TRUE_POINTS[0] + [0.2, 0.0, 0.5], np.arange(6, 20), 1.5)
+    apart = np.linalg.norm(second.pixels[:8] - first.pixels[6:], axis=1)
+    assert 10 < apart.min() and apart.max() < 16
+    assert merge_tracks([first, second], 16.0) == [[0, 1]]  # the images alone
+    assert merge_tracks([first, second], 16.0, viewset, max_rms_px=3.0) == [[0], [1]]
+    assert merge_tracks([first, maximum], 16.0, viewset, max_rms_px=3.0) == [[0, 1]]
+    # as close as the images of one flaw: joined whatever their points
+    assert merge_tracks([first, second], 16.0, viewset, same_px=13.0, max_rms_px=3.0) == [[0, 1]]
+
+
 def test_cost_is_linear_in_the_number_of_frames():
     # Hypotheses per frame stay bounded when the sequence grows (no combinatorial growth).
     counts = []

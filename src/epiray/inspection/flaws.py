@@ -75,25 +75,41 @@ class Flaw:
     appearance: AppearanceFit | None = field(default=None, repr=False)
 
 
-def merge_tracks(tracks: Sequence[Track], merge_px: float) -> list[list[int]]:
+def merge_tracks(tracks: Sequence[Track], merge_px: float, viewset: ViewSet | None = None, *,
+                 same_px: float = 0.0, max_rms_px: float = np.inf, robust_px: float = 1.0
+                 ) -> list[list[int]]:
     """Group accepted tracks that follow the same flaw.
 
     A large flaw can hold several response maxima, and depth is weakly determined when the
     rotation axis is nearly parallel to the beam, so one flaw may yield several tracks at
     different 3-D points with almost the same images. Two tracks are the same flaw when their
     detections in the views they share are at most ``merge_px`` apart (median) in at least
-    two views.
+    two views. Tracks at most ``same_px`` apart have the same images and are joined as they
+    are; further apart (with ``viewset``) they must fit one point, since two pores a few
+    millimetres apart can come that close in most images, but no point between them fits
+    both where one is seen and the other not. Pairs are joined closest first, such a join
+    only if the robust point of the joined group's per-view centres (:func:`view_centres`)
+    leaves an RMS residual of at most ``max_rms_px``.
 
     Parameters
     ----------
     tracks : sequence of Track
     merge_px : float
+        Largest median distance of two tracks' detections in their shared views, px.
+    viewset : ViewSet, optional
+        The views the tracks' ``views`` index; without it no join is tested for one point.
+    same_px : float
+        Tracks at most this far apart (median, px) are joined without that test.
+    max_rms_px : float
+        Largest RMS residual of a joined group's point, px.
+    robust_px : float
+        Scale of the robust fit of that point (:meth:`ViewSet.robust_refine`), px.
 
     Returns
     -------
     list of list of int
         Groups of indices into ``tracks`` (each group sorted, strongest track first when the
-        tracks are given strongest first).
+        tracks are given strongest first), ordered by their first index.
 
     Examples
     --------
@@ -109,19 +125,60 @@ def merge_tracks(tracks: Sequence[Track], merge_px: float) -> list[list[int]]:
             i = parent[i]
         return i
 
+    close = []
     for i in range(n):
         for j in range(i + 1, n):
             common, ia, ib = np.intersect1d(tracks[i].views, tracks[j].views,
                                             return_indices=True)
             if len(common) < 2:
                 continue
-            dist = np.hypot(*(tracks[i].pixels[ia] - tracks[j].pixels[ib]).T)
-            if np.median(dist) <= merge_px:
-                parent[root(j)] = root(i)
+            dist = float(np.median(np.hypot(*(tracks[i].pixels[ia] - tracks[j].pixels[ib]).T)))
+            if dist <= merge_px:
+                close.append((dist, i, j))
+    refused: set[tuple[int, int]] = set()  # groups that fit no point, until one grows
+    for dist, i, j in sorted(close):
+        a, b = sorted((root(i), root(j)))
+        if a == b or (a, b) in refused:
+            continue
+        if viewset is not None and dist > same_px:
+            joined = [tracks[k] for k in range(n) if root(k) in (a, b)]
+            views, pixels = view_centres(joined)
+            start, _ = viewset.triangulate(views, pixels)
+            _, residuals = viewset.robust_refine(views, pixels, start, robust_px)
+            if np.sqrt(np.nanmean(residuals ** 2)) > max_rms_px:
+                refused.add((a, b))
+                continue
+        parent[b] = a
+        refused.clear()
     groups: dict[int, list[int]] = {}
     for i in range(n):
         groups.setdefault(root(i), []).append(i)
     return sorted(groups.values(), key=lambda g: g[0])
+
+
+def view_centres(members: Sequence[Track]) -> tuple[np.ndarray, np.ndarray]:
+    """The centre of tracks merged into one flaw in each view any of them is detected in:
+    their detections there, weighted by their evidence.
+
+    Parameters
+    ----------
+    members : sequence of Track
+
+    Returns
+    -------
+    views : ndarray of int, (V,)
+        Sorted.
+    pixels : ndarray, (V, 2)
+        px.
+    """
+    views = np.concatenate([t.views for t in members])
+    pixels = np.concatenate([t.pixels for t in members])
+    weights = np.concatenate([t.evidence for t in members]).astype(np.float64)
+    views, index = np.unique(views, return_inverse=True)
+    total = np.bincount(index, weights, len(views))
+    centres = np.stack([np.bincount(index, weights * pixels[:, c], len(views))
+                        for c in range(2)], axis=1)
+    return views, centres / total[:, None]
 
 
 def gap_views(views: ViewSet, frames: Sequence[FrameEvidence], point: np.ndarray,
@@ -229,7 +286,10 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
     # masked out of its windows.
     groups = [_merge_group([accepted[i] for i in group], viewset, raw, shape, mean_references,
                            params, fit_joint)
-              for group in merge_tracks(accepted, params.merge_px)]
+              for group in merge_tracks(accepted, params.merge_px, viewset,
+                                        same_px=params.duplicate_px,
+                                        max_rms_px=params.max_final_rms_px,
+                                        robust_px=params.robust_px)]
     flaws = []
     for index, group in enumerate(groups):
         members, views, pixels, boxes = group.members, group.views, group.pixels, group.boxes
@@ -263,8 +323,9 @@ def collect_flaws(model: ProjectionModel, poses: Sequence[Pose], order: Sequence
             # Against references a flaw is one void: its appearance registers on its views,
             # or at least its centres fit one point as a track's peaks must. The residue of a
             # copy's misalignment along an edge passed the median test of its final centres
-            # (verification), but it does neither. A merged flaw's point fitting no view is
-            # a merge of two flaws (two pores 6 mm apart in depth: 4.5 px), not a false one.
+            # (verification), but it does neither. A merged flaw is not tested: its tracks'
+            # images are the same, or their centres fit one point within max_final_rms_px
+            # (merge_tracks).
             members[0].accepted = False
             members[0].reason = (f"residual {rms:.2f} px of the flaw's final point "
                                  f"(> {params.max_rms_px})")
@@ -324,19 +385,14 @@ def _merge_group(members: list[Track], viewset: ViewSet, raw: Sequence[np.ndarra
                  params: InspectionParameters, fit_joint: bool) -> _Group:
     """One flaw's views, boxes and point from its merged tracks (the strongest first), in
     the images as read ``raw`` (one per view)."""
-    views = np.unique(np.concatenate([t.views for t in members]))
-    pixels, boxes, radii = [], [], []
+    views, pixels = view_centres(members)
+    boxes, radii = [], []
     for k in views:
-        hits = [(t.pixels[t.views == k][0], t.evidence[t.views == k][0]) for t in members
-                if k in t.views]
-        points = np.array([h[0] for h in hits])
-        w = np.array([h[1] for h in hits])
-        pixels.append((points * w[:, None]).sum(axis=0) / w.sum())
+        points = np.array([t.pixels[t.views == k][0] for t in members if k in t.views])
         radius = region_features(raw[k], points)["radius_px"]
         radii.append(radius.max())
         b = boxes_around(points, radius, shape)
         boxes.append([b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max()])
-    pixels = np.array(pixels)
     position, residuals = members[0].position, members[0].residuals
     if len(members) > 1:  # one point for the merged flaw, from the per-view centres
         start, _ = viewset.triangulate(views, pixels)

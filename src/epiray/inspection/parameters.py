@@ -152,10 +152,11 @@ class InspectionParameters:
         The 3-D point must lie inside the casting volume grown by this margin, mm.
     duplicate_px : float
         Two hypotheses whose projections are closer than this (median over views, px) are the
-        same flaw.
+        same flaw; so are two accepted tracks whose detections are this close.
     merge_px : float
         Accepted tracks whose detections are closer than this (median over shared views, px)
-        are one flaw (a large flaw holds several maxima).
+        are one flaw (a large flaw holds several maxima) where one point fits their centres
+        within ``max_final_rms_px``, or where they are within ``duplicate_px``.
     fit_sigma_px : float
         Smallest scale of the Gaussian fitted to each final detection for its sub-pixel
         centre, px (the flaw's own scale, see ``centre_sigmas_px``, when larger).

@@ -157,6 +157,10 @@ def test_merge_groups_tracks_following_one_flaw():
 
     groups = merge_tracks([track([0, 0]), track([60, 0]), track([5, 3])], merge_px=16.0)
     assert groups == [[0, 2], [1]]
+    # on the same detection, but in one shared view only: not enough to be one flaw
+    lone = Track(np.zeros(3), np.array([4, 7, 8]), np.array([base[4], [0, 0], [0, 0]]),
+                 np.ones(3), np.zeros(3), 1.0, True)
+    assert merge_tracks([track([0, 0]), lone], merge_px=16.0) == [[0], [1]]
 
 
 def test_merge_keeps_apart_two_flaws_no_point_fits():

@@ -125,18 +125,8 @@ def merge_tracks(tracks: Sequence[Track], merge_px: float, viewset: ViewSet | No
             i = parent[i]
         return i
 
-    close = []
-    for i in range(n):
-        for j in range(i + 1, n):
-            common, ia, ib = np.intersect1d(tracks[i].views, tracks[j].views,
-                                            return_indices=True)
-            if len(common) < 2:
-                continue
-            dist = float(np.median(np.hypot(*(tracks[i].pixels[ia] - tracks[j].pixels[ib]).T)))
-            if dist <= merge_px:
-                close.append((dist, i, j))
     refused: set[tuple[int, int]] = set()  # groups that fit no point, until one grows
-    for dist, i, j in sorted(close):
+    for dist, i, j in _close_pairs(tracks, merge_px):
         a, b = sorted((root(i), root(j)))
         if a == b or (a, b) in refused:
             continue
@@ -154,6 +144,28 @@ def merge_tracks(tracks: Sequence[Track], merge_px: float, viewset: ViewSet | No
     for i in range(n):
         groups.setdefault(root(i), []).append(i)
     return sorted(groups.values(), key=lambda g: g[0])
+
+
+def _close_pairs(tracks: Sequence[Track], merge_px: float) -> list[tuple[float, int, int]]:
+    """The pairs ``(distance, i, j)``, ``i < j``, of tracks that share at least two views
+    and whose detections there lie at most ``merge_px`` apart (median, px), closest first."""
+    if len(tracks) < 2:
+        return []
+    # Every track's detection per view (NaN where it has none), so that all pairs are
+    # compared at once: their distances are NaN outside the views they share.
+    grid = np.full((len(tracks), max(int(t.views.max()) for t in tracks) + 1, 2), np.nan)
+    for k, t in enumerate(tracks):
+        grid[k, t.views] = t.pixels
+    first, second = np.triu_indices(len(tracks), 1)
+    offsets = grid[first] - grid[second]
+    dist = np.hypot(offsets[..., 0], offsets[..., 1])
+    shared = np.isfinite(dist).sum(axis=1) >= 2
+    median = np.full(len(first), np.inf)
+    if shared.any():
+        median[shared] = np.nanmedian(dist[shared], axis=1)
+    close = median <= merge_px
+    return sorted(zip(median[close].tolist(), first[close].tolist(), second[close].tolist(),
+                      strict=True))
 
 
 def view_centres(members: Sequence[Track]) -> tuple[np.ndarray, np.ndarray]:

@@ -132,9 +132,7 @@ def merge_tracks(tracks: Sequence[Track], merge_px: float, viewset: ViewSet | No
             continue
         if viewset is not None and dist > same_px:
             joined = [tracks[k] for k in range(n) if root(k) in (a, b)]
-            views, pixels = view_centres(joined)
-            start, _ = viewset.triangulate(views, pixels)
-            _, residuals = viewset.robust_refine(views, pixels, start, robust_px)
+            _, residuals = _merged_point(viewset, *view_centres(joined), robust_px)
             if np.sqrt(np.nanmean(residuals ** 2)) > max_rms_px:
                 refused.add((a, b))
                 continue
@@ -191,6 +189,15 @@ def view_centres(members: Sequence[Track]) -> tuple[np.ndarray, np.ndarray]:
     centres = np.stack([np.bincount(index, weights * pixels[:, c], len(views))
                         for c in range(2)], axis=1)
     return views, centres / total[:, None]
+
+
+def _merged_point(viewset: ViewSet, views: np.ndarray, pixels: np.ndarray, robust_px: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The robust point (3,) mm of merged tracks' per-view centres (V, 2) px in ``views``
+    (V,), and its residuals (V,) px: what a merged flaw's point starts from, and what
+    :func:`merge_tracks` asks to fit."""
+    start, _ = viewset.triangulate(views, pixels)
+    return viewset.robust_refine(views, pixels, start, robust_px)
 
 
 def gap_views(views: ViewSet, frames: Sequence[FrameEvidence], point: np.ndarray,
@@ -407,8 +414,7 @@ def _merge_group(members: list[Track], viewset: ViewSet, raw: Sequence[np.ndarra
         boxes.append([b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max()])
     position, residuals = members[0].position, members[0].residuals
     if len(members) > 1:  # one point for the merged flaw, from the per-view centres
-        start, _ = viewset.triangulate(views, pixels)
-        position, residuals = viewset.robust_refine(views, pixels, start, params.robust_px)
+        position, residuals = _merged_point(viewset, views, pixels, params.robust_px)
         if fit_joint:
             position, residuals = joint_refit(viewset, raw, mean_references, views,
                                               pixels, position, residuals, params)
